@@ -1,0 +1,44 @@
+//! The error type of `st-core`.
+
+use std::path::PathBuf;
+
+/// What went wrong in `st-core`, always naming the input.
+#[derive(Debug, thiserror::Error)]
+pub enum CoreError {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// An image file could not be decoded or encoded.
+    #[error("{path}: {message}")]
+    Image {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        message: String,
+    },
+    /// A buffer had the wrong size for the stated dimensions.
+    #[error("{what}: expected {expected} values for {width}x{height}, got {got}")]
+    Size {
+        /// Which buffer.
+        what: &'static str,
+        /// Width in pixels.
+        width: usize,
+        /// Height in pixels.
+        height: usize,
+        /// Expected number of values.
+        expected: usize,
+        /// Number of values given.
+        got: usize,
+    },
+    /// A value was outside what is allowed.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// Result alias of `st-core`.
+pub type Result<T, E = CoreError> = std::result::Result<T, E>;

@@ -1,0 +1,28 @@
+//! Shared types of the spatial-traces runtime.
+//!
+//! Everything that crosses a crate boundary lives here: 8-bit RGB images, metric depth maps,
+//! pinhole intrinsics, rigid poses, the 7-D end-effector action and the observation of one
+//! control step, plus image file I/O with errors that name the file.
+//!
+//! ```
+//! use st_core::{DepthMap, Intrinsics, Rgb8Image};
+//! let rgb = Rgb8Image::new(4, 3);
+//! let depth = DepthMap::filled(4, 3, 1.5);
+//! assert_eq!(rgb.pixel(0, 0), [0, 0, 0]);
+//! assert_eq!(depth.get(3, 2), 1.5);
+//! let k = Intrinsics::new(100.0, 100.0, 2.0, 1.5).scaled(2.0, 2.0);
+//! assert_eq!(k.fx, 200.0);
+//! ```
+
+pub mod action;
+pub mod error;
+pub mod geometry;
+pub mod image;
+pub mod io;
+pub mod observation;
+
+pub use action::Action;
+pub use error::CoreError;
+pub use geometry::{Intrinsics, Pose};
+pub use image::{DepthMap, GrayImage, Rgb8Image};
+pub use observation::Observation;

@@ -1,0 +1,7 @@
+//! One module a subcommand: each parses its arguments into a plain struct, builds the objects and runs.
+
+pub mod data;
+pub mod model;
+pub mod sim;
+pub mod trace;
+pub mod track;

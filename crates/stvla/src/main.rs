@@ -1,0 +1,45 @@
+//! `stvla`: the spatial-traces command-line program.
+
+mod commands;
+
+use clap::{Parser, Subcommand};
+
+/// Spatial Traces for VLA policies: tracking, traced depth, simulation, data, models.
+#[derive(Parser, Debug)]
+#[command(name = "stvla", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run the Spatial Traces pipeline over a folder of frames (traces drawn into depth and RGB).
+    Trace(commands::trace::Args),
+    /// Track given query points through a folder of frames.
+    Track(commands::track::Args),
+    /// The Bridge tabletop simulator: run, record, render, replay.
+    Sim(commands::sim::Args),
+    /// Datasets: inspect, statistics, export, sample.
+    Data(commands::data::Args),
+    /// Models: info, init, forward, act.
+    Model(commands::model::Args),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Trace(a) => commands::trace::run(a),
+        Command::Track(a) => commands::track::run(a),
+        Command::Sim(a) => commands::sim::run(a),
+        Command::Data(a) => commands::data::run(a),
+        Command::Model(a) => commands::model::run(a),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("stvla: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
