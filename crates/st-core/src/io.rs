@@ -52,7 +52,11 @@ pub fn load_depth_mm(path: &Path) -> Result<DepthMap> {
     }
     let img = img.into_luma16();
     let (w, h) = img.dimensions();
-    let data = img.into_raw().into_iter().map(|mm| f32::from(mm) / 1000.0).collect();
+    let data = img
+        .into_raw()
+        .into_iter()
+        .map(|mm| f32::from(mm) / 1000.0)
+        .collect();
     DepthMap::from_raw(w as usize, h as usize, data)
 }
 
@@ -71,21 +75,37 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 fn tmp_sibling(path: &Path) -> PathBuf {
-    let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+    let mut name = path
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_default();
     name.push(format!(".tmp{}", std::process::id()));
     path.with_file_name(name)
 }
 
-fn encode_png(path: &Path, w: usize, h: usize, color: image::ExtendedColorType, raw: &[u8]) -> Result<()> {
+fn encode_png(
+    path: &Path,
+    w: usize,
+    h: usize,
+    color: image::ExtendedColorType,
+    raw: &[u8],
+) -> Result<()> {
     let mut bytes = Vec::new();
     let enc = image::codecs::png::PngEncoder::new(&mut bytes);
-    image::ImageEncoder::write_image(enc, raw, w as u32, h as u32, color).map_err(|e| image_err(path, e))?;
+    image::ImageEncoder::write_image(enc, raw, w as u32, h as u32, color)
+        .map_err(|e| image_err(path, e))?;
     write_atomic(path, &bytes)
 }
 
 /// Writes an RGB image as PNG, atomically.
 pub fn save_rgb_png(path: &Path, img: &Rgb8Image) -> Result<()> {
-    encode_png(path, img.width, img.height, image::ExtendedColorType::Rgb8, &img.data)
+    encode_png(
+        path,
+        img.width,
+        img.height,
+        image::ExtendedColorType::Rgb8,
+        &img.data,
+    )
 }
 
 /// Writes a depth map as a 16-bit PNG in millimetres (rounded, clamped to 0..65535; invalid
@@ -101,7 +121,13 @@ pub fn save_depth_mm(path: &Path, depth: &DepthMap) -> Result<()> {
         // `image` takes 16-bit samples in native byte order and writes them big-endian.
         raw.extend_from_slice(&mm.to_ne_bytes());
     }
-    encode_png(path, depth.width, depth.height, image::ExtendedColorType::L16, &raw)
+    encode_png(
+        path,
+        depth.width,
+        depth.height,
+        image::ExtendedColorType::L16,
+        &raw,
+    )
 }
 
 #[cfg(test)]

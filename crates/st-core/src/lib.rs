@@ -20,6 +20,7 @@ pub mod geometry;
 pub mod image;
 pub mod io;
 pub mod observation;
+pub mod shared;
 
 pub use action::Action;
 pub use error::CoreError;

@@ -1,0 +1,45 @@
+//! Locating the team's read-only real data (`../shared/data` beside the repository) for tests
+//! and benchmarks.
+//!
+//! A test calls [`shared_data`] with a path below `shared/data`; when the folder is absent it
+//! prints why and returns `None` so the test can skip, unless `STVLA_REQUIRE_SHARED=1` is set (CI),
+//! in which case it panics. `STVLA_SHARED` overrides where `shared/` is.
+
+use std::path::PathBuf;
+
+/// The `shared/` folder: `$STVLA_SHARED`, or `../shared` beside the repository root.
+#[must_use]
+pub fn shared_root() -> PathBuf {
+    if let Some(p) = std::env::var_os("STVLA_SHARED") {
+        return PathBuf::from(p);
+    }
+    // This crate sits at <repo>/crates/st-core.
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
+}
+
+/// `shared/data/<rel>` when it exists. When it does not: panics if `STVLA_REQUIRE_SHARED=1`,
+/// otherwise prints a skip message to stderr and returns `None`.
+#[must_use]
+pub fn shared_data(rel: &str) -> Option<PathBuf> {
+    existing_or_skip(shared_root().join("data").join(rel))
+}
+
+/// `shared/assets/<rel>` when it exists, with the same skip/require rule as [`shared_data`].
+#[must_use]
+pub fn shared_asset(rel: &str) -> Option<PathBuf> {
+    existing_or_skip(shared_root().join("assets").join(rel))
+}
+
+fn existing_or_skip(p: PathBuf) -> Option<PathBuf> {
+    if p.exists() {
+        return Some(p);
+    }
+    let required = std::env::var("STVLA_REQUIRE_SHARED").is_ok_and(|v| v == "1");
+    assert!(
+        !required,
+        "STVLA_REQUIRE_SHARED=1 but the shared path {} is missing",
+        p.display()
+    );
+    eprintln!("skipping: shared path {} is absent", p.display());
+    None
+}
