@@ -1,0 +1,1 @@
+//! The observation ring buffer: the last b frames with their depth maps.

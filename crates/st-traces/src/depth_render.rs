@@ -1,0 +1,1 @@
+//! Drawing traces into a depth map (variants A, B, C).

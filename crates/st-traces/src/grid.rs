@@ -1,0 +1,1 @@
+//! Query points on a regular grid with CoTracker's margin.

@@ -1,0 +1,1 @@
+//! The per-episode Spatial Traces step pipeline.

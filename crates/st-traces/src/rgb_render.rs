@@ -1,0 +1,1 @@
+//! Drawing traces onto RGB frames for people and for the TraceVLA-style baseline.

@@ -1,0 +1,1 @@
+//! Trace selection: which tracks become the step's traces.
