@@ -13,3 +13,5 @@ pub mod tracker;
 
 pub use error::TraceError;
 pub use tracker::{PointTracker, Tracks};
+pub use grid::{grid_queries, GridConfig};
+pub use lk::{LkConfig, LucasKanade, StreamingLk};

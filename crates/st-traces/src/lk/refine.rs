@@ -1,0 +1,235 @@
+//! Per-point iterative refinement of Bouguet's pyramidal Lucas–Kanade, following OpenCV's
+//! `LKTrackerInvoker` step by step (coarse to fine, the same stopping rules), in `f32`.
+//!
+//! For each level the template window around the previous position is sampled once (image and
+//! gradients, with the four bilinear weights fixed by the sub-pixel offset), the 2x2 gradient
+//! matrix is formed and its minimum eigenvalue checked, then Newton steps move the estimate in
+//! the next image. Window rows are stored with a stride rounded up to 8 and zero gradients in
+//! the extra columns, so the inner loops have a fixed length and vectorise; nothing allocates
+//! per point.
+
+use super::pyramid::{Level, Pyramid};
+
+/// Lanes of the fixed-length inner loops.
+pub(crate) const LANES: usize = 8;
+
+/// The parameters the refinement reads (validated by the caller).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Params {
+    /// Window side in pixels.
+    pub window: usize,
+    /// Maximum Newton steps per level.
+    pub iterations: usize,
+    /// Stop when the step is at most this long (pixels).
+    pub epsilon: f32,
+    /// OpenCV's minimum-eigenvalue threshold.
+    pub min_eig: f32,
+}
+
+/// Row stride of the window buffers: the window rounded up to [`LANES`].
+pub(crate) fn window_stride(window: usize) -> usize {
+    window.div_ceil(LANES) * LANES
+}
+
+/// The padding pyramids need for windows of this size.
+pub(crate) fn padding_for(window: usize) -> usize {
+    window_stride(window) + 2
+}
+
+/// Reusable window buffers (one set per tracker, not per point).
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Scratch {
+    iwin: Vec<f32>,
+    ixwin: Vec<f32>,
+    iywin: Vec<f32>,
+}
+
+impl Scratch {
+    fn ensure(&mut self, n: usize) {
+        if self.iwin.len() != n {
+            self.iwin = vec![0.0; n];
+            self.ixwin = vec![0.0; n];
+            self.iywin = vec![0.0; n];
+        }
+    }
+}
+
+/// Bilinear weights and the integer corner for a window whose top-left is at `p`.
+#[inline]
+fn corner(p: [f32; 2]) -> (isize, isize, [f32; 4]) {
+    let fx = p[0].floor();
+    let fy = p[1].floor();
+    let a = p[0] - fx;
+    let b = p[1] - fy;
+    (
+        fx as isize,
+        fy as isize,
+        [(1.0 - a) * (1.0 - b), a * (1.0 - b), (1.0 - a) * b, a * b],
+    )
+}
+
+/// Whether a window with top-left corner `(ix, iy)` may be sampled at this level (OpenCV's test).
+#[inline]
+fn inside(ix: isize, iy: isize, win: usize, level: &Level) -> bool {
+    let w = win as isize;
+    ix >= -w && ix < level.img.w as isize && iy >= -w && iy < level.img.h as isize
+}
+
+/// Bilinear sample of one row of `len` values of `plane` starting at index `i0` (the next row
+/// starts `stride` later) into `out`.
+#[inline]
+fn sample_row(data: &[f32], i0: usize, stride: usize, wt: [f32; 4], out: &mut [f32]) {
+    let len = out.len();
+    let r0 = &data[i0..i0 + len + 1];
+    let r1 = &data[i0 + stride..i0 + stride + len + 1];
+    for (c, o) in out.iter_mut().enumerate() {
+        *o = wt[0] * r0[c] + wt[1] * r0[c + 1] + wt[2] * r1[c] + wt[3] * r1[c + 1];
+    }
+}
+
+/// Samples the template window centred on `pp` (this level's pixels) into `scratch` and
+/// returns the gradient matrix `[a11, a12, a22]`, or `None` when the window leaves the level or
+/// the minimum-eigenvalue test fails.
+fn load_template(
+    lp: &Level,
+    pp: [f32; 2],
+    prm: &Params,
+    scratch: &mut Scratch,
+) -> Option<[f32; 3]> {
+    let win = prm.window;
+    let stride = window_stride(win);
+    scratch.ensure(win * stride);
+    let half = (win as f32 - 1.0) * 0.5;
+    let (ix, iy, wt) = corner([pp[0] - half, pp[1] - half]);
+    if !inside(ix, iy, win, lp) {
+        return None;
+    }
+    let ps = lp.img.stride;
+    let base = lp.img.index(ix, iy);
+    let (mut a11, mut a12, mut a22) = (0.0f32, 0.0f32, 0.0f32);
+    for r in 0..win {
+        let i0 = base + r * ps;
+        let o = r * stride;
+        sample_row(&lp.img.data, i0, ps, wt, &mut scratch.iwin[o..o + stride]);
+        sample_row(&lp.dx.data, i0, ps, wt, &mut scratch.ixwin[o..o + stride]);
+        sample_row(&lp.dy.data, i0, ps, wt, &mut scratch.iywin[o..o + stride]);
+        for c in win..stride {
+            scratch.ixwin[o + c] = 0.0;
+            scratch.iywin[o + c] = 0.0;
+        }
+        let ixr = &scratch.ixwin[o..o + win];
+        let iyr = &scratch.iywin[o..o + win];
+        for (&gx, &gy) in ixr.iter().zip(iyr) {
+            a11 += gx * gx;
+            a12 += gx * gy;
+            a22 += gy * gy;
+        }
+    }
+    // OpenCV's units: Scharr derivatives (32x ours) times 1/2^20, i.e. ours / 1024.
+    let npix = (win * win) as f32;
+    let (c11, c12, c22) = (a11 / 1024.0, a12 / 1024.0, a22 / 1024.0);
+    let det_cv = c11 * c22 - c12 * c12;
+    let min_eig = (c22 + c11 - ((c11 - c22) * (c11 - c22) + 4.0 * c12 * c12).sqrt()) / (2.0 * npix);
+    if min_eig.is_nan() || min_eig < prm.min_eig || det_cv < f32::EPSILON {
+        return None;
+    }
+    Some([a11, a12, a22])
+}
+
+/// Whether the point `p` (level-0 pixels) of `pyr` passes the level-0 texture test.
+pub(crate) fn texture_ok(pyr: &Pyramid, p: [f32; 2], prm: &Params, scratch: &mut Scratch) -> bool {
+    pyr.levels
+        .first()
+        .is_some_and(|l| load_template(l, p, prm, scratch).is_some())
+}
+
+/// Tracks one point from `prev` to `next`. Returns the position in `next` (level-0 pixels) and
+/// whether tracking succeeded (OpenCV's `status`).
+pub(crate) fn track_point(
+    prev: &Pyramid,
+    next: &Pyramid,
+    pt: [f32; 2],
+    prm: &Params,
+    scratch: &mut Scratch,
+) -> ([f32; 2], bool) {
+    let win = prm.window;
+    let stride = window_stride(win);
+    scratch.ensure(win * stride);
+    let half = (win as f32 - 1.0) * 0.5;
+    let nlev = prev.levels.len().min(next.levels.len());
+    let eps2 = prm.epsilon * prm.epsilon;
+    let mut status = true;
+    let mut est = [0.0f32; 2];
+    for level in (0..nlev).rev() {
+        let scale = 1.0 / (1u32 << level) as f32;
+        let lp = &prev.levels[level];
+        let ln = &next.levels[level];
+        let pp = [pt[0] * scale, pt[1] * scale];
+        est = if level == nlev - 1 {
+            pp
+        } else {
+            [est[0] * 2.0, est[1] * 2.0]
+        };
+        let Some([a11, a12, a22]) = load_template(lp, pp, prm, scratch) else {
+            if level == 0 {
+                status = false;
+            }
+            continue;
+        };
+        let inv_det = 1.0 / (a11 * a22 - a12 * a12);
+        let mut np = [est[0] - half, est[1] - half];
+        let mut prev_delta = [0.0f32; 2];
+        let ns = ln.img.stride;
+        for j in 0..prm.iterations {
+            let (jx, jy, wj) = corner(np);
+            if !inside(jx, jy, win, ln) {
+                if level == 0 {
+                    status = false;
+                }
+                break;
+            }
+            let nbase = ln.img.index(jx, jy);
+            let mut acc1 = [0.0f32; LANES];
+            let mut acc2 = [0.0f32; LANES];
+            for r in 0..win {
+                let i0 = nbase + r * ns;
+                let r0 = &ln.img.data[i0..i0 + stride + 1];
+                let r1 = &ln.img.data[i0 + ns..i0 + ns + stride + 1];
+                let o = r * stride;
+                let iw = &scratch.iwin[o..o + stride];
+                let gx = &scratch.ixwin[o..o + stride];
+                let gy = &scratch.iywin[o..o + stride];
+                for k in (0..stride).step_by(LANES) {
+                    for l in 0..LANES {
+                        let c = k + l;
+                        let jv =
+                            wj[0] * r0[c] + wj[1] * r0[c + 1] + wj[2] * r1[c] + wj[3] * r1[c + 1];
+                        let d = jv - iw[c];
+                        acc1[l] += d * gx[c];
+                        acc2[l] += d * gy[c];
+                    }
+                }
+            }
+            let b1: f32 = acc1.iter().sum();
+            let b2: f32 = acc2.iter().sum();
+            let delta = [
+                (a12 * b2 - a22 * b1) * inv_det,
+                (a12 * b1 - a11 * b2) * inv_det,
+            ];
+            np = [np[0] + delta[0], np[1] + delta[1]];
+            est = [np[0] + half, np[1] + half];
+            if delta[0] * delta[0] + delta[1] * delta[1] <= eps2 {
+                break;
+            }
+            if j > 0
+                && (delta[0] + prev_delta[0]).abs() < 0.01
+                && (delta[1] + prev_delta[1]).abs() < 0.01
+            {
+                est = [est[0] - delta[0] * 0.5, est[1] - delta[1] * 0.5];
+                break;
+            }
+            prev_delta = delta;
+        }
+    }
+    (est, status)
+}
