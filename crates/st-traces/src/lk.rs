@@ -6,7 +6,8 @@
 //! rejection. On top of it a forward–backward check marks a point as lost when tracking it back
 //! from the new frame does not return within `fb_threshold` pixels of where it started, and a
 //! point that ends outside the image (`x` in `[0, w-1]`, `y` in `[0, h-1]`, pixel centres at
-//! integer coordinates) is lost. A lost point stays lost; its position then stays at its last
+//! integer coordinates) is lost, and so is a point whose window no longer correlates with where
+//! it came from (`min_ncc`, which catches occluders the forward–backward check misses). A lost point stays lost; its position then stays at its last
 //! visible position.
 //!
 //! - [`LucasKanade`] is the *window* mode ([`PointTracker`]): track queries on a clip's first
@@ -45,11 +46,15 @@ pub struct LkConfig {
     pub min_eig_threshold: f32,
     /// Forward–backward threshold in pixels; `<= 0` disables the check.
     pub fb_threshold: f32,
+    /// Appearance check: a point is lost when the zero-mean normalised cross-correlation
+    /// between its window in the previous frame and in the new frame falls below this value
+    /// (an occluder rarely looks like what it covers); `<= -1` disables the check.
+    pub min_ncc: f32,
 }
 
 impl Default for LkConfig {
     /// OpenCV's defaults (window 21, `maxLevel` 3, 30 iterations, epsilon 0.01, min-eig 1e-4)
-    /// with a forward–backward threshold of 1 px.
+    /// with a forward–backward threshold of 1 px and a minimum correlation of 0.8.
     fn default() -> Self {
         Self {
             window: 21,
@@ -58,6 +63,7 @@ impl Default for LkConfig {
             epsilon: 0.01,
             min_eig_threshold: 1e-4,
             fb_threshold: 1.0,
+            min_ncc: 0.8,
         }
     }
 }
@@ -91,6 +97,9 @@ impl LkConfig {
         }
         if self.fb_threshold.is_nan() {
             return bad("fb_threshold", "a number", "NaN".into());
+        }
+        if self.min_ncc.is_nan() {
+            return bad("min_ncc", "a number", "NaN".into());
         }
         Ok(())
     }
@@ -133,6 +142,12 @@ fn step_point(
     let (w, h) = next.size();
     if !ok || !q[0].is_finite() || !q[1].is_finite() || !in_image(q, w, h) {
         return None;
+    }
+    if cfg.min_ncc > -1.0 {
+        let ncc = refine::ncc_at(next, q, prm, scratch);
+        if ncc.is_nan() || ncc < cfg.min_ncc {
+            return None;
+        }
     }
     if cfg.fb_threshold > 0.0 {
         let (back, ok_back) = refine::track_point(next, prev, q, prm, scratch);

@@ -136,6 +136,50 @@ fn load_template(
     Some([a11, a12, a22])
 }
 
+/// Zero-mean normalised cross-correlation between the level-0 template left in `scratch` by the
+/// last [`track_point`] and the window of `next` centred on `q`; -1 when the window cannot be
+/// sampled or either patch is flat.
+pub(crate) fn ncc_at(next: &Pyramid, q: [f32; 2], prm: &Params, scratch: &Scratch) -> f32 {
+    let Some(ln) = next.levels.first() else {
+        return -1.0;
+    };
+    let win = prm.window;
+    let stride = window_stride(win);
+    if scratch.iwin.len() != win * stride {
+        return -1.0;
+    }
+    let half = (win as f32 - 1.0) * 0.5;
+    let (jx, jy, wj) = corner([q[0] - half, q[1] - half]);
+    if !inside(jx, jy, win, ln) {
+        return -1.0;
+    }
+    let ns = ln.img.stride;
+    let base = ln.img.index(jx, jy);
+    let (mut si, mut sj, mut sii, mut sjj, mut sij) = (0.0f32, 0.0f32, 0.0f32, 0.0f32, 0.0f32);
+    for r in 0..win {
+        let i0 = base + r * ns;
+        let r0 = &ln.img.data[i0..i0 + win + 1];
+        let r1 = &ln.img.data[i0 + ns..i0 + ns + win + 1];
+        let iw = &scratch.iwin[r * stride..r * stride + win];
+        for (c, &iv) in iw.iter().enumerate() {
+            let jv = wj[0] * r0[c] + wj[1] * r0[c + 1] + wj[2] * r1[c] + wj[3] * r1[c + 1];
+            si += iv;
+            sj += jv;
+            sii += iv * iv;
+            sjj += jv * jv;
+            sij += iv * jv;
+        }
+    }
+    let n = (win * win) as f32;
+    let cov = sij - si * sj / n;
+    let vi = sii - si * si / n;
+    let vj = sjj - sj * sj / n;
+    if vi <= 1e-6 * n || vj <= 1e-6 * n {
+        return -1.0;
+    }
+    cov / (vi * vj).sqrt()
+}
+
 /// Whether the point `p` (level-0 pixels) of `pyr` passes the level-0 texture test.
 pub(crate) fn texture_ok(pyr: &Pyramid, p: [f32; 2], prm: &Params, scratch: &mut Scratch) -> bool {
     pyr.levels

@@ -21,10 +21,15 @@ fn splitmix(state: &mut u64) -> f32 {
 impl Texture {
     /// A texture from a seed.
     pub fn new(seed: u64) -> Self {
+        Self::with_wavelengths(seed, 6.0, 40.0)
+    }
+
+    /// A texture from a seed with wavelengths in `lo..hi` px.
+    pub fn with_wavelengths(seed: u64, lo: f32, hi: f32) -> Self {
         let mut s = seed;
         let waves = (0..24)
             .map(|_| {
-                let lambda = 6.0 + 34.0 * splitmix(&mut s);
+                let lambda = lo + (hi - lo) * splitmix(&mut s);
                 let theta = std::f32::consts::TAU * splitmix(&mut s);
                 let k = std::f32::consts::TAU / lambda;
                 [
