@@ -15,6 +15,7 @@
 //! ```
 
 pub mod action;
+pub mod episode;
 pub mod error;
 pub mod geometry;
 pub mod image;
@@ -23,6 +24,7 @@ pub mod observation;
 pub mod shared;
 
 pub use action::Action;
+pub use episode::{Episode, EpisodeMeta, Metric, Step};
 pub use error::CoreError;
 pub use geometry::{Intrinsics, Pose};
 pub use image::{DepthMap, GrayImage, Rgb8Image};

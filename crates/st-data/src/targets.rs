@@ -1,0 +1,162 @@
+//! Training targets as SpatialVLA (after Octo/OpenVLA's `bridge_orig` transform) builds them from
+//! Bridge episodes.
+//!
+//! With every switch on ([`TargetConfig::spatialvla`]), for an episode of `T` raw steps:
+//! 1. drop the first step (its action is the zero placeholder), leaving steps `1..T`;
+//! 2. binarise the gripper: `> 0.95` open (1), `< 0.05` closed (0), anything in between takes the
+//!    value of the next step that is open or closed (a reverse scan; a trailing in-between value
+//!    becomes closed, as Octo's `binarize_gripper_actions` does);
+//! 3. relabel xyz/rpy as state deltas `s[t+1, :6] - s[t, :6]`, which drops the last step.
+//!
+//! The result has `T - 2` targets; `frames[i]` is the raw step index whose observation goes with
+//! `actions[i]`. With `state_deltas` off, `drop_last` alone decides whether the last step goes.
+
+use crate::error::{DataError, Result};
+
+/// Which parts of the transform to apply.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct TargetConfig {
+    /// Drop the first step.
+    pub drop_first: bool,
+    /// Binarise the gripper dimension.
+    pub binarize_gripper: bool,
+    /// Replace xyz/rpy by state deltas (implies dropping the last step).
+    pub state_deltas: bool,
+    /// Drop the last step (always, when `state_deltas` is on).
+    pub drop_last: bool,
+}
+
+impl TargetConfig {
+    /// SpatialVLA's Bridge targets: everything on.
+    #[must_use]
+    pub fn spatialvla() -> Self {
+        Self {
+            drop_first: true,
+            binarize_gripper: true,
+            state_deltas: true,
+            drop_last: true,
+        }
+    }
+
+    /// The raw actions, unchanged.
+    #[must_use]
+    pub fn raw() -> Self {
+        Self {
+            drop_first: false,
+            binarize_gripper: false,
+            state_deltas: false,
+            drop_last: false,
+        }
+    }
+}
+
+impl Default for TargetConfig {
+    fn default() -> Self {
+        Self::spatialvla()
+    }
+}
+
+/// Training targets of one episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Targets {
+    /// Raw step index of the observation that goes with each target.
+    pub frames: Vec<usize>,
+    /// The 7-D target actions.
+    pub actions: Vec<[f32; 7]>,
+}
+
+/// Octo's gripper binarisation (see the module doc).
+#[must_use]
+pub fn binarize_gripper(g: &[f32]) -> Vec<f32> {
+    let is_open = |v: f32| if v > 0.95 { 1.0 } else { 0.0 };
+    let between = |v: f32| (0.05..=0.95).contains(&v) || v.is_nan();
+    let mut out = vec![0.0; g.len()];
+    let Some(&last) = g.last() else {
+        return out;
+    };
+    let mut carry = is_open(last);
+    for i in (0..g.len()).rev() {
+        if !between(g[i]) {
+            carry = is_open(g[i]);
+        }
+        out[i] = carry;
+    }
+    out
+}
+
+/// Builds the targets of one episode from its raw actions and states.
+pub fn build_targets(
+    actions: &[[f32; 7]],
+    states: &[[f32; 7]],
+    cfg: &TargetConfig,
+) -> Result<Targets> {
+    if actions.len() != states.len() {
+        return Err(DataError::Invalid(format!(
+            "targets: {} actions but {} states",
+            actions.len(),
+            states.len()
+        )));
+    }
+    let start = usize::from(cfg.drop_first).min(actions.len());
+    let mut frames: Vec<usize> = (start..actions.len()).collect();
+    let mut acts: Vec<[f32; 7]> = actions[start..].to_vec();
+    if cfg.binarize_gripper {
+        let g: Vec<f32> = acts.iter().map(|a| a[6]).collect();
+        for (a, b) in acts.iter_mut().zip(binarize_gripper(&g)) {
+            a[6] = b;
+        }
+    }
+    if cfg.state_deltas || cfg.drop_last {
+        frames.pop();
+        acts.pop();
+    }
+    if cfg.state_deltas {
+        for (a, &t) in acts.iter_mut().zip(&frames) {
+            for d in 0..6 {
+                a[d] = states[t + 1][d] - states[t][d];
+            }
+        }
+    }
+    Ok(Targets {
+        frames,
+        actions: acts,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gripper_in_between_takes_next_reached_state() {
+        let g = [1.0, 0.5, 0.3, 0.0, 0.02, 0.6, 0.97, 0.5];
+        assert_eq!(
+            binarize_gripper(&g),
+            vec![1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0]
+        );
+        assert!(binarize_gripper(&[]).is_empty());
+    }
+
+    #[test]
+    fn spatialvla_targets_shape_and_values() {
+        let states: Vec<[f32; 7]> = (0..5).map(|t| [t as f32 * t as f32; 7]).collect();
+        let actions: Vec<[f32; 7]> = (0..5)
+            .map(|t| [9.0, 9.0, 9.0, 9.0, 9.0, 9.0, if t < 3 { 1.0 } else { 0.5 }])
+            .collect();
+        let t = build_targets(&actions, &states, &TargetConfig::spatialvla()).unwrap();
+        assert_eq!(t.frames, vec![1, 2, 3]);
+        assert_eq!(t.actions[0][..6], [3.0; 6]); // 4 - 1
+        assert_eq!(t.actions[2][..6], [7.0; 6]); // 16 - 9
+        assert_eq!(
+            t.actions.iter().map(|a| a[6]).collect::<Vec<_>>(),
+            vec![1.0, 1.0, 0.0]
+        );
+        let raw = build_targets(&actions, &states, &TargetConfig::raw()).unwrap();
+        assert_eq!(raw.actions, actions);
+        assert!(build_targets(&actions[..2], &states, &TargetConfig::raw()).is_err());
+        // Short episodes give no targets rather than failing.
+        let short =
+            build_targets(&actions[..1], &states[..1], &TargetConfig::spatialvla()).unwrap();
+        assert!(short.actions.is_empty());
+    }
+}
