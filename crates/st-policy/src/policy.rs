@@ -1,0 +1,70 @@
+//! The `Policy` trait and what flows through it.
+
+use serde::Serialize;
+use st_core::{DepthMap, Intrinsics, Rgb8Image};
+
+use crate::error::Result;
+
+/// What a policy receives at one control step.
+#[derive(Clone, Debug)]
+pub struct PolicyObservation {
+    /// Camera image (any size; the policy resizes as it needs).
+    pub image: Rgb8Image,
+    /// Metric depth aligned with `image`, when the caller has it.
+    pub depth: Option<DepthMap>,
+    /// Intrinsics of `image`, when known.
+    pub intrinsics: Option<Intrinsics>,
+    /// Proprioceptive state, when the caller sends it.
+    pub state: Option<Vec<f32>>,
+    /// The instruction.
+    pub prompt: String,
+}
+
+impl PolicyObservation {
+    /// An observation with just an image and an instruction.
+    #[must_use]
+    pub fn new(image: Rgb8Image, prompt: &str) -> Self {
+        Self {
+            image,
+            depth: None,
+            intrinsics: None,
+            state: None,
+            prompt: prompt.to_owned(),
+        }
+    }
+}
+
+/// A chunk of 7-D actions `[x, y, z, rx, ry, rz, gripper]`, to be executed in order.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ActionChunk {
+    /// The actions, first to execute first.
+    pub actions: Vec<[f32; 7]>,
+}
+
+/// What a policy says about itself (sent as the server's metadata frame).
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct PolicyMetadata {
+    /// Policy kind and name.
+    pub policy: String,
+    /// Actions per chunk.
+    pub action_horizon: usize,
+    /// Values per action.
+    pub action_dim: usize,
+    /// The image size the policy works at internally `[height, width]`, when fixed.
+    pub image_size: Option<[usize; 2]>,
+    /// Whether the policy uses `observation/depth` when it is sent.
+    pub uses_depth: bool,
+}
+
+/// A control policy with explicit episodes.
+pub trait Policy: Send {
+    /// What the policy is.
+    fn metadata(&self) -> PolicyMetadata;
+    /// Starts a new episode: clears every per-episode state.
+    fn reset(&mut self);
+    /// Maps the current observation to an action chunk.
+    fn infer(&mut self, obs: &PolicyObservation) -> Result<ActionChunk>;
+}
+
+/// Builds a fresh policy (one per server connection, so per-connection state stays apart).
+pub type PolicyFactory = std::sync::Arc<dyn Fn() -> Result<Box<dyn Policy>> + Send + Sync>;
