@@ -24,6 +24,8 @@ enum Command {
     Data(commands::data::Args),
     /// Models: info, init, forward, act.
     Model(commands::model::Args),
+    /// Serve a policy over openpi's websocket protocol.
+    Serve(commands::serve::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -34,6 +36,7 @@ fn main() -> std::process::ExitCode {
         Command::Sim(a) => commands::sim::run(a),
         Command::Data(a) => commands::data::run(a),
         Command::Model(a) => commands::model::run(a),
+        Command::Serve(a) => commands::serve::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

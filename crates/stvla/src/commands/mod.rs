@@ -2,6 +2,7 @@
 
 pub mod data;
 pub mod model;
+pub mod serve;
 pub mod sim;
 pub mod trace;
 pub mod track;
