@@ -83,6 +83,12 @@ impl Example {
         Example::decode(data).map_err(|e| RecordFault::Protobuf(e.to_string()))
     }
 
+    /// Serialises the example (for writers and tests).
+    #[must_use]
+    pub fn to_bytes(&self) -> Vec<u8> {
+        self.encode_to_vec()
+    }
+
     /// All features, sorted by name (empty when the example has none).
     #[must_use]
     pub fn features(&self) -> Option<&BTreeMap<String, Feature>> {

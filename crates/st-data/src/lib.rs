@@ -8,6 +8,7 @@
 //! - [`targets`]: SpatialVLA's training targets from Bridge (drop first, binarise, deltas).
 //! - [`stats`]: normalisation statistics in SpatialVLA's `statistics` JSON shape.
 //! - [`store`]: the episode store the simulator records into and training reads from.
+//! - [`samples`]: training samples with Spatial Traces computed by `st-traces`, cached on disk.
 //!
 //! ```
 //! use st_data::store::sample_indices;
@@ -18,6 +19,7 @@ pub mod dataset;
 pub mod error;
 pub mod example;
 pub mod rlds;
+pub mod samples;
 pub mod stats;
 pub mod store;
 pub mod targets;

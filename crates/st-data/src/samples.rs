@@ -1,0 +1,258 @@
+//! Training samples with Spatial Traces, from episodes of an [`EpisodeStore`].
+//!
+//! For each episode, the same [`SpatialTraces`] pipeline as at inference runs over the
+//! episode's own frames in order (step `t` sees frames `0..=t` only) with the episode's depth,
+//! and each training target ([`crate::targets`]) becomes one [`TrainingSample`]: the frame, its
+//! traced depth, the instruction and the action chunk of [`SampleConfig::chunk`] targets starting
+//! at it. At the end of an episode the chunk is padded as SpatialVLA (after OpenVLA's
+//! `chunk_act_obs`) does: indices past the last target repeat the last target, and
+//! `action_pad[k]` is `true` for those repeats.
+//!
+//! Traced depth maps are cached on disk when [`SampleConfig::cache_dir`] is set, below
+//! `CACHE/traces-KEY/EPISODE_DIR/NNNN.depth`, where `KEY` is a hash of every trace and tracker
+//! setting (`settings.txt` in that folder spells them out); a cached map is read back
+//! bit-identical (raw little-endian `f32` after a 16-byte header).
+
+use std::path::{Path, PathBuf};
+
+use st_core::{DepthMap, Rgb8Image};
+use st_traces::{LkConfig, SpatialTraces, SpatialTracesConfig};
+
+use crate::error::{DataError, Result};
+use crate::store::EpisodeStore;
+use crate::targets::{build_targets, TargetConfig};
+
+/// Settings of the sample iterator.
+#[derive(Clone, Debug)]
+pub struct SampleConfig {
+    /// Spatial Traces settings (as at inference).
+    pub traces: SpatialTracesConfig,
+    /// Tracker settings.
+    pub lk: LkConfig,
+    /// Training-target transform.
+    pub targets: TargetConfig,
+    /// Actions per chunk (SpatialVLA: 4).
+    pub chunk: usize,
+    /// Folder of the traced-depth cache; `None` computes every time.
+    pub cache_dir: Option<PathBuf>,
+}
+
+impl Default for SampleConfig {
+    fn default() -> Self {
+        Self {
+            traces: SpatialTracesConfig::default(),
+            lk: LkConfig::default(),
+            targets: TargetConfig::spatialvla(),
+            chunk: 4,
+            cache_dir: None,
+        }
+    }
+}
+
+impl SampleConfig {
+    /// The cache key: a hash of every trace and tracker setting.
+    #[must_use]
+    pub fn cache_key(&self) -> String {
+        let text = self.settings_text();
+        let a = crc32c::crc32c(text.as_bytes());
+        let b = crc32c::crc32c_append(0x5354_5641, text.as_bytes());
+        format!("{a:08x}{b:08x}")
+    }
+
+    fn settings_text(&self) -> String {
+        let traces = serde_json::to_string(&self.traces).unwrap_or_default();
+        format!("v1\ntraces {traces}\nlk {:?}\n", self.lk)
+    }
+}
+
+/// One training sample.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainingSample {
+    /// Episode index in the store.
+    pub episode: usize,
+    /// Step index of the frame within the episode.
+    pub step: usize,
+    /// Instruction.
+    pub instruction: String,
+    /// The frame.
+    pub rgb: Rgb8Image,
+    /// The frame's depth with the traces drawn in (untouched when the step has no trace).
+    pub traced_depth: DepthMap,
+    /// Number of traces drawn.
+    pub num_traces: usize,
+    /// The action chunk (`chunk` targets from this step on, padded at the end).
+    pub actions: Vec<[f32; 7]>,
+    /// `true` where `actions[k]` is padding.
+    pub action_pad: Vec<bool>,
+}
+
+/// Yields the samples of a store's episodes, episode by episode.
+pub struct SampleIter<'a> {
+    store: &'a EpisodeStore,
+    episodes: std::vec::IntoIter<usize>,
+    cfg: SampleConfig,
+    pending: std::vec::IntoIter<TrainingSample>,
+}
+
+impl<'a> SampleIter<'a> {
+    /// Samples of `episodes` (store indices, in this order).
+    pub fn new(store: &'a EpisodeStore, episodes: Vec<usize>, cfg: SampleConfig) -> Result<Self> {
+        if cfg.chunk == 0 {
+            return Err(DataError::Invalid(
+                "samples: chunk must be at least 1".into(),
+            ));
+        }
+        cfg.traces
+            .validate()
+            .map_err(|e| DataError::Invalid(format!("samples: trace settings: {e}")))?;
+        Ok(Self {
+            store,
+            episodes: episodes.into_iter(),
+            cfg,
+            pending: Vec::new().into_iter(),
+        })
+    }
+
+    fn cache_folder(&self, episode: usize) -> Result<Option<PathBuf>> {
+        let Some(root) = &self.cfg.cache_dir else {
+            return Ok(None);
+        };
+        let key_dir = root.join(format!("traces-{}", self.cfg.cache_key()));
+        std::fs::create_dir_all(&key_dir).map_err(|e| DataError::io(&key_dir, e))?;
+        let settings = key_dir.join("settings.txt");
+        if !settings.exists() {
+            st_core::io::write_atomic(&settings, self.cfg.settings_text().as_bytes())?;
+        }
+        let dir = self.store.episode_dir(episode)?;
+        let name = dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let folder = key_dir.join(name);
+        std::fs::create_dir_all(&folder).map_err(|e| DataError::io(&folder, e))?;
+        Ok(Some(folder))
+    }
+
+    fn episode_samples(&self, index: usize) -> Result<Vec<TrainingSample>> {
+        let ep = self.store.read_episode(index)?;
+        let dir = self.store.episode_dir(index)?;
+        let targets = build_targets(&ep.actions(), &ep.states(), &self.cfg.targets)?;
+        let cache = self.cache_folder(index)?;
+        let needed = targets.frames.last().map_or(0, |&l| l + 1);
+        let paths: Option<Vec<PathBuf>> = cache.as_ref().map(|c| {
+            (0..needed)
+                .map(|t| c.join(format!("{t:04}.depth")))
+                .collect()
+        });
+        let mut traced: Vec<Option<(DepthMap, usize)>> = vec![None; ep.len()];
+        if let Some(ps) = paths.as_ref().filter(|ps| ps.iter().all(|p| p.exists())) {
+            for (t, p) in ps.iter().enumerate() {
+                traced[t] = Some(read_depth_raw(p)?);
+            }
+        } else {
+            let mut pipeline = SpatialTraces::new(self.cfg.traces.clone(), self.cfg.lk)
+                .map_err(|e| DataError::Invalid(format!("samples: {e}")))?;
+            for (t, step) in ep.steps.iter().enumerate().take(needed) {
+                let depth = step.depth.clone().ok_or_else(|| {
+                    DataError::Invalid(format!(
+                        "{}: step {t} has no depth; traced samples need the episode's depth",
+                        dir.display()
+                    ))
+                })?;
+                let out = pipeline
+                    .step(step.rgb.clone(), depth)
+                    .map_err(|e| DataError::Invalid(format!("{}: step {t}: {e}", dir.display())))?;
+                if let Some(ps) = &paths {
+                    write_depth_raw(&ps[t], &out.traced_depth, out.traces.len())?;
+                }
+                traced[t] = Some((out.traced_depth, out.traces.len()));
+            }
+        }
+        let n = targets.actions.len();
+        let mut samples = Vec::with_capacity(n);
+        for (i, &frame) in targets.frames.iter().enumerate() {
+            let Some((depth, num_traces)) = traced[frame].take() else {
+                return Err(DataError::Invalid(format!(
+                    "{}: no traced depth for step {frame}",
+                    dir.display()
+                )));
+            };
+            let mut actions = Vec::with_capacity(self.cfg.chunk);
+            let mut action_pad = Vec::with_capacity(self.cfg.chunk);
+            for k in 0..self.cfg.chunk {
+                let j = i + k;
+                actions.push(targets.actions[j.min(n - 1)]);
+                action_pad.push(j >= n);
+            }
+            samples.push(TrainingSample {
+                episode: index,
+                step: frame,
+                instruction: ep.instruction.clone(),
+                rgb: ep.steps[frame].rgb.clone(),
+                traced_depth: depth,
+                num_traces,
+                actions,
+                action_pad,
+            });
+        }
+        Ok(samples)
+    }
+}
+
+impl Iterator for SampleIter<'_> {
+    type Item = Result<TrainingSample>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            if let Some(s) = self.pending.next() {
+                return Some(Ok(s));
+            }
+            let e = self.episodes.next()?;
+            match self.episode_samples(e) {
+                Ok(v) => self.pending = v.into_iter(),
+                Err(err) => return Some(Err(err)),
+            }
+        }
+    }
+}
+
+/// Writes a traced depth map as raw little-endian data (`STD1`, `u32` width, height, number of
+/// traces, then `f32` depths), atomically.
+pub fn write_depth_raw(path: &Path, d: &DepthMap, num_traces: usize) -> Result<()> {
+    let mut bytes = Vec::with_capacity(16 + d.data.len() * 4);
+    bytes.extend_from_slice(b"STD1");
+    bytes.extend_from_slice(&u32::try_from(d.width).unwrap_or(u32::MAX).to_le_bytes());
+    bytes.extend_from_slice(&u32::try_from(d.height).unwrap_or(u32::MAX).to_le_bytes());
+    bytes.extend_from_slice(&u32::try_from(num_traces).unwrap_or(u32::MAX).to_le_bytes());
+    for v in &d.data {
+        bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    st_core::io::write_atomic(path, &bytes)?;
+    Ok(())
+}
+
+/// Reads a traced depth map and its number of traces written by [`write_depth_raw`].
+pub fn read_depth_raw(path: &Path) -> Result<(DepthMap, usize)> {
+    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    let bad = |m: &str| DataError::Dataset {
+        path: path.to_path_buf(),
+        message: format!("not a cached depth map: {m}"),
+    };
+    if bytes.len() < 16 || &bytes[..4] != b"STD1" {
+        return Err(bad("missing STD1 header"));
+    }
+    let w = u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]) as usize;
+    let h = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize;
+    let n = u32::from_le_bytes([bytes[12], bytes[13], bytes[14], bytes[15]]) as usize;
+    if bytes.len() != 16 + w * h * 4 {
+        return Err(bad(&format!(
+            "{w}x{h} f32 values expected, file has {} bytes",
+            bytes.len()
+        )));
+    }
+    let data = bytes[16..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    Ok((DepthMap::from_raw(w, h, data)?, n))
+}
