@@ -9,7 +9,7 @@ Benchmark (CPU time, one core, minimum of N, ours and OpenCV interleaved in one 
 For each size (Bridge frames at 640x480 and resized to 256x256 with INTER_AREA, written once to
 a temp folder that both trackers read), 900 grid points (30x30, CoTracker's margin W/64), window
 21, maxLevel 3, 30 iterations, eps 0.01, min-eig 1e-4: OpenCV's calcOpticalFlowPyrLK chained
-frame to frame (with and without reusing pyramids from buildOpticalFlowPyramid), then our
+frame to frame (the Python binding cannot take prebuilt pyramid lists), then our
 bench binary (window mode, checks off as in OpenCV; and streaming with the default checks), in
 turn, N rounds. Reports time ratios and the median distance between the two trackers' tracks
 over points both still track.
@@ -102,7 +102,7 @@ def bench(args):
     for name, (d, rgb) in sizes.items():
         h, w = rgb[0].shape[:2]
         pts = grid(w, h)
-        best = {k: float("inf") for k in ["cv", "cv_pyr", "ours", "ours_checks", "ours_stream"]}
+        best = {k: float("inf") for k in ["cv", "ours", "ours_checks", "ours_stream"]}
         stream_max = float("inf")
         tracks_file = os.path.join(tmp, "ours_%s.json" % name)
         for r in range(args.rounds):
@@ -110,8 +110,6 @@ def bench(args):
             best["cv"] = min(best["cv"], t)
             o = run_ours(args.bench, d, "window", False, tracks_file if r == 0 else None)
             best["ours"] = min(best["ours"], o["cpu_s_min"])
-            t, _ = time_cv(rgb, pts, True)
-            best["cv_pyr"] = min(best["cv_pyr"], t)
             o = run_ours(args.bench, d, "window", True)
             best["ours_checks"] = min(best["ours_checks"], o["cpu_s_min"])
             o = run_ours(args.bench, d, "streaming", True)
@@ -127,7 +125,6 @@ def bench(args):
         res = {k + "_ms_per_step": 1e3 * v / steps for k, v in best.items()}
         res["ours_stream_step_max_ms"] = 1e3 * stream_max
         res["ratio_ours_over_cv"] = best["ours"] / best["cv"]
-        res["ratio_ours_over_cv_pyr"] = best["ours"] / best["cv_pyr"]
         res["median_track_distance_px"] = float(np.median(dist))
         res["p90_track_distance_px"] = float(np.percentile(dist, 90))
         res["visible_last_ours"] = float(ovis[:, -1].mean())

@@ -5,8 +5,8 @@ For each mode (records: framing + CRCs; episodes: + tf.train.Example parsing of 
 frames: + JPEG decoding of every image_0 frame) and each of N rounds, runs the Rust example
 `bench_read` (a subprocess, its own minimum of REPS passes) and then TensorFlow's
 `tf.data.TFRecordDataset` + `tf.io.parse_single_example` (+ `tf.io.decode_jpeg`) in this process,
-alternately. Times are CPU seconds (Rust: /proc/self/schedstat; TF: time.process_time, all
-threads), minimum over rounds. TF runs with one intra-op and one inter-op thread; run the whole
+alternately. Times are CPU seconds (both CLOCK_PROCESS_CPUTIME_ID: all threads of the process;
+each timing covers 10 passes), minimum over rounds. TF runs with one intra-op and one inter-op thread; run the whole
 script under `taskset -c 0` to pin both to one core.
 
     cargo build --release -p st-data --example bench_read
@@ -45,6 +45,9 @@ SPEC = {
 }
 
 
+PASSES = 10  # passes per timed repetition, as bench_read does
+
+
 def tf_pass(shards, mode):
     ds = tf.data.TFRecordDataset(shards)
     opts = tf.data.Options()
@@ -61,11 +64,13 @@ def tf_pass(shards, mode):
         ds = ds.map(parse)
     n = frames = 0
     t0 = time.process_time()
-    for x in ds:
-        n += 1
-        if mode == "frames":
-            frames += int(x.shape[0])
-    return time.process_time() - t0, n, frames
+    for _ in range(PASSES):
+        n = frames = 0
+        for x in ds:
+            n += 1
+            if mode == "frames":
+                frames += int(x.shape[0])
+    return (time.process_time() - t0) / PASSES, n, frames
 
 
 def main():

@@ -1,5 +1,6 @@
 //! Reading speed of the RLDS reader on one core: records, episodes (parsed) or decoded frames
-//! per second of CPU time, the minimum over repetitions. `tools/bench/tfrecord_tf.py` runs this
+//! per second of CPU time (per pass, each repetition timing 10 passes), the minimum over
+//! repetitions. `tools/bench/tfrecord_tf.py` runs this
 //! interleaved with TensorFlow doing the same work and writes the comparison.
 //!
 //! ```text
@@ -14,13 +15,13 @@ use st_data::rlds::{DecodeImages, RldsOptions, RldsReader};
 use st_data::tfrecord::TfRecordReader;
 use st_data::TfdsDataset;
 
-/// CPU time of this (single-threaded) process in seconds, from `/proc/self/schedstat`.
+/// CPU time of this process in seconds (`CLOCK_PROCESS_CPUTIME_ID`).
 fn cpu_seconds() -> f64 {
-    std::fs::read_to_string("/proc/self/schedstat")
-        .ok()
-        .and_then(|s| s.split_whitespace().next()?.parse::<f64>().ok())
-        .map_or(f64::NAN, |ns| ns * 1e-9)
+    cpu_time::ProcessTime::try_now().map_or(f64::NAN, |t| t.as_duration().as_secs_f64())
 }
+
+/// Passes over the data per timed repetition (the time reported is per pass).
+const PASSES: u32 = 10;
 
 fn one_pass(ds: &TfdsDataset, mode: &str) -> Result<(u64, u64, u64), String> {
     let (mut records, mut episodes, mut frames) = (0u64, 0u64, 0u64);
@@ -71,14 +72,16 @@ fn main() -> std::process::ExitCode {
     let mut counts = (0, 0, 0);
     for _ in 0..reps {
         let t0 = cpu_seconds();
-        match one_pass(&ds, &args[1]) {
-            Ok(c) => counts = c,
-            Err(e) => {
-                eprintln!("bench_read: {e}");
-                return std::process::ExitCode::FAILURE;
+        for _ in 0..PASSES {
+            match one_pass(&ds, &args[1]) {
+                Ok(c) => counts = c,
+                Err(e) => {
+                    eprintln!("bench_read: {e}");
+                    return std::process::ExitCode::FAILURE;
+                }
             }
         }
-        best = best.min(cpu_seconds() - t0);
+        best = best.min((cpu_seconds() - t0) / f64::from(PASSES));
     }
     println!(
         "{{\"mode\":\"{}\",\"cpu_s\":{best},\"records\":{},\"episodes\":{},\"frames\":{}}}",
