@@ -1,0 +1,567 @@
+//! The environment: `reset(task, episode_id, seed)` builds, drops and settles the scene;
+//! `step(action)` runs the spec's controller (delta EE target in base axes, IK, PD) for 100
+//! physics substeps, evaluates the metrics and renders the observation.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use rapier3d::prelude::SharedShape;
+use st_core::{Action, DepthMap, Intrinsics, Pose, Rgb8Image};
+
+use crate::assets::{load_background, load_info, load_object, AssetSource, ModelInfo, ObjectModel};
+use crate::camera::Camera;
+use crate::error::{Result, SimError};
+use crate::math::{to_pose, Iso, Quat, V3};
+use crate::mesh::RenderMesh;
+use crate::metrics::{bbox_world, finger_flag, moved_flags, OnTarget, StepFlags};
+use crate::physics::{compound_shape, BodyKind, World, SUBSTEPS};
+use crate::render::{label, render, DrawItem, Frame};
+use crate::robot::RobotModel;
+use crate::tasks::{layout, sink_pose, Task};
+
+/// Gripper command `-1..1` to finger target (spec: linear onto 0.014..0.038 m).
+#[must_use]
+pub fn gripper_to_finger(g: f64) -> f64 {
+    0.014 + (g + 1.0) / 2.0 * (0.038 - 0.014)
+}
+
+/// The new controller target: `T(dp) * T(p) * dR * T(p)^-1 * previous`, all in the base frame,
+/// `p` the current TCP position.
+#[must_use]
+pub fn compose_target(prev: &Iso, tcp_now: &V3, dp: &V3, drot: &V3) -> Iso {
+    let r = Quat::from_scaled_axis(*drot);
+    let about = Iso::translation(tcp_now.x, tcp_now.y, tcp_now.z)
+        * Iso::from_parts(nalgebra::Translation3::identity(), r)
+        * Iso::translation(-tcp_now.x, -tcp_now.y, -tcp_now.z);
+    Iso::translation(dp.x, dp.y, dp.z) * about * prev
+}
+
+/// Environment options.
+#[derive(Clone, Debug)]
+pub struct EnvConfig {
+    /// Where scenes come from.
+    pub assets: AssetSource,
+    /// Image size (640x480 by default; intrinsics scale with it).
+    pub width: usize,
+    /// Image height.
+    pub height: usize,
+    /// Render an observation on every step (off for fast rollouts).
+    pub render: bool,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self {
+            assets: AssetSource::resolve(None),
+            width: 640,
+            height: 480,
+            render: true,
+        }
+    }
+}
+
+/// What the environment shows after reset and each step.
+#[derive(Clone, Debug)]
+pub struct Observation {
+    /// Colour image (empty 0x0 when rendering is off).
+    pub rgb: Rgb8Image,
+    /// z-depth in metres, 0 where nothing was hit.
+    pub depth: DepthMap,
+    /// Segmentation: 0 background, 1 robot, 2 source, 3 target, 4 other task actors.
+    pub seg: Vec<u8>,
+    /// Intrinsics of the images.
+    pub intrinsics: Intrinsics,
+    /// Camera-to-world pose (OpenCV axes).
+    pub camera_pose: Pose,
+    /// TCP (`ee_gripper_link`) pose in the base frame.
+    pub tcp_pose: Pose,
+    /// Controller target pose in the base frame.
+    pub tcp_target: Pose,
+    /// Joint positions (6 arm joints, 2 fingers).
+    pub qpos: [f64; 8],
+    /// The task's instruction.
+    pub instruction: String,
+}
+
+impl Observation {
+    /// The shared observation type.
+    #[must_use]
+    pub fn to_core(&self) -> st_core::Observation {
+        st_core::Observation {
+            rgb: self.rgb.clone(),
+            depth: Some(self.depth.clone()),
+            intrinsics: self.intrinsics,
+            camera_pose: Some(self.camera_pose),
+            instruction: self.instruction.clone(),
+        }
+    }
+}
+
+/// What one step reports besides the observation.
+#[derive(Clone, Debug)]
+pub struct StepInfo {
+    /// Step index, 1-based.
+    pub t: usize,
+    /// Metric flags.
+    pub flags: StepFlags,
+    /// Whether the horizon is reached.
+    pub truncated: bool,
+    /// Whether IK failed for this step's target (the joints kept their targets).
+    pub ik_failed: bool,
+}
+
+/// Privileged state (for experts, replay records, state.json).
+#[derive(Clone, Debug)]
+pub struct PrivilegedState {
+    /// Robot base pose in the world.
+    pub base: Iso,
+    /// TCP pose in the base frame.
+    pub tcp_base: Iso,
+    /// Controller target in the base frame.
+    pub tcp_target_base: Iso,
+    /// Joint positions.
+    pub qpos: [f64; 8],
+    /// Source pose in the world.
+    pub source: Iso,
+    /// Target pose in the world.
+    pub target: Iso,
+    /// Source pose right after settling.
+    pub source_settled: Iso,
+    /// Target pose right after settling.
+    pub target_settled: Iso,
+    /// Source centre of mass in the world.
+    pub source_com: V3,
+    /// Target centre of mass in the world.
+    pub target_com: V3,
+    /// Link poses in the world by name.
+    pub links: Vec<(String, Iso)>,
+}
+
+struct LoadedObject {
+    model: ObjectModel,
+    shape: SharedShape,
+}
+
+struct Episode {
+    task: Task,
+    episode_id: usize,
+    seed: u64,
+    world: World,
+    camera: Camera,
+    src: usize,
+    tgt: usize,
+    others: Vec<usize>,
+    settled: Vec<Iso>,
+    src_bbox: V3,
+    tgt_bbox: V3,
+    target: Iso,
+    t: usize,
+    streak: usize,
+}
+
+/// The simulator.
+pub struct Env {
+    cfg: EnvConfig,
+    robot: RobotModel,
+    robot_shapes: Vec<Option<SharedShape>>,
+    info: BTreeMap<String, ModelInfo>,
+    objects: BTreeMap<String, Arc<LoadedObject>>,
+    backgrounds: BTreeMap<&'static str, Option<Rgb8Image>>,
+    table: Vec<RenderMesh>,
+    ep: Option<Episode>,
+}
+
+impl Env {
+    /// Loads the robot (and, lazily per task, the objects) from the configured assets.
+    pub fn new(cfg: EnvConfig) -> Result<Self> {
+        if cfg.width == 0 || cfg.height == 0 || cfg.width > 4096 || cfg.height > 4096 {
+            return Err(SimError::Invalid(format!(
+                "image size {}x{} is out of range 1..4096",
+                cfg.width, cfg.height
+            )));
+        }
+        if let AssetSource::Folder(root) = &cfg.assets {
+            if !root.is_dir() {
+                return Err(SimError::MissingAsset {
+                    root: root.clone(),
+                    what: "the assets folder itself".into(),
+                    path: root.clone(),
+                });
+            }
+        }
+        let robot = RobotModel::load(&cfg.assets)?;
+        let robot_shapes = robot.collision.iter().map(|p| compound_shape(p)).collect();
+        let info = match &cfg.assets {
+            AssetSource::Folder(root) => load_info(root)?,
+            AssetSource::Primitives => BTreeMap::new(),
+        };
+        let table = vec![RenderMesh::cuboid([1.4, 1.4, 0.1], [0.55, 0.33, 0.2])];
+        Ok(Self {
+            cfg,
+            robot,
+            robot_shapes,
+            info,
+            objects: BTreeMap::new(),
+            backgrounds: BTreeMap::new(),
+            table,
+            ep: None,
+        })
+    }
+
+    /// The configuration.
+    #[must_use]
+    pub fn config(&self) -> &EnvConfig {
+        &self.cfg
+    }
+
+    /// The robot model.
+    #[must_use]
+    pub fn robot(&self) -> &RobotModel {
+        &self.robot
+    }
+
+    /// Turns per-step rendering on or off.
+    pub fn set_render(&mut self, on: bool) {
+        self.cfg.render = on;
+    }
+
+    fn object(&mut self, name: &str) -> Result<Arc<LoadedObject>> {
+        if let Some(o) = self.objects.get(name) {
+            return Ok(o.clone());
+        }
+        let model = load_object(&self.cfg.assets, &self.info, name)?;
+        let shape = compound_shape(&model.collision).ok_or_else(|| SimError::Asset {
+            path: match &self.cfg.assets {
+                AssetSource::Folder(r) => r.join("custom/models").join(name).join("collision.obj"),
+                AssetSource::Primitives => name.into(),
+            },
+            message: "collision pieces have no convex hull".into(),
+        })?;
+        let o = Arc::new(LoadedObject { model, shape });
+        self.objects.insert(name.to_string(), o.clone());
+        Ok(o)
+    }
+
+    /// Starts episode `episode_id` (0..24) of `task`: places the robot, drops the objects with
+    /// x/y rotation locked, settles 0.5 s, unlocks, settles 0.5 s (+1.5 s if still moving).
+    /// The layout is fixed by the episode id; `seed` is recorded with the episode (the settle is
+    /// deterministic, so equal inputs give bit-identical results).
+    pub fn reset(&mut self, task: Task, episode_id: usize, seed: u64) -> Result<Observation> {
+        let lay = layout(task, episode_id)?;
+        let (src_name, tgt_name) = task.models();
+        let src = self.object(src_name)?;
+        let tgt = self.object(tgt_name)?;
+        let sink = if task.is_sink() {
+            Some(self.object("sink")?)
+        } else {
+            None
+        };
+        if !self.backgrounds.contains_key(task.background_file()) {
+            let bg = load_background(&self.cfg.assets, task.background_file())?;
+            self.backgrounds.insert(task.background_file(), bg);
+        }
+        let base = task.base_pose();
+        let q0 = task.init_qpos();
+        let mut world = World::new(task.table_z(), base, &self.robot, &q0, &self.robot_shapes);
+        let si = world.add_object(
+            &src.shape,
+            src.model.info.density,
+            &lay.source,
+            BodyKind::Dynamic,
+        );
+        let ti = world.add_object(
+            &tgt.shape,
+            tgt.model.info.density,
+            &lay.target,
+            BodyKind::Dynamic,
+        );
+        let mut others = Vec::new();
+        if let Some(s) = &sink {
+            others.push(world.add_object(
+                &s.shape,
+                s.model.info.density,
+                &sink_pose(),
+                BodyKind::Fixed,
+            ));
+        }
+        world.robot_collisions(false);
+        world.lock_tilt(true);
+        for _ in 0..250 {
+            world.substep(&self.robot);
+        }
+        world.lock_tilt(false);
+        for _ in 0..250 {
+            world.substep(&self.robot);
+        }
+        let (lin, ang) = world.max_object_speed();
+        if lin > 1e-3 || ang > 1e-2 {
+            for _ in 0..750 {
+                world.substep(&self.robot);
+            }
+        }
+        world.robot_collisions(true);
+        let settled: Vec<Iso> = (0..world.objects.len())
+            .map(|i| world.object_pose(i))
+            .collect();
+        let ext = |m: &ObjectModel| m.info.bbox.extents();
+        let src_bbox = bbox_world(&settled[si], ext(&src.model));
+        let tgt_bbox = bbox_world(&settled[ti], ext(&tgt.model));
+        let target = self.robot.tcp_pose(&q0);
+        let camera = if task.is_sink() {
+            Camera::sink()
+        } else {
+            Camera::flat()
+        }
+        .at_resolution(self.cfg.width, self.cfg.height);
+        self.ep = Some(Episode {
+            task,
+            episode_id,
+            seed,
+            world,
+            camera,
+            src: si,
+            tgt: ti,
+            others,
+            settled,
+            src_bbox,
+            tgt_bbox,
+            target,
+            t: 0,
+            streak: 0,
+        });
+        self.observe(true)
+    }
+
+    /// The current episode's task, id and seed.
+    #[must_use]
+    pub fn episode(&self) -> Option<(Task, usize, u64)> {
+        self.ep.as_ref().map(|e| (e.task, e.episode_id, e.seed))
+    }
+
+    /// Applies one 7-D action (`[dx, dy, dz]` m and `[rx, ry, rz]` axis-angle in base axes,
+    /// gripper -1 close .. +1 open) and runs 100 physics substeps.
+    pub fn step(&mut self, action: &Action) -> Result<(Observation, StepInfo)> {
+        let Some(ep) = self.ep.as_mut() else {
+            return Err(SimError::NotReset);
+        };
+        if !action.is_finite() {
+            return Err(SimError::NonFiniteAction {
+                index: ep.t,
+                values: action.to_array(),
+            });
+        }
+        let a = action.to_array().map(f64::from);
+        let q = ep.world.qpos(&self.robot);
+        let tcp = self.robot.tcp_pose(&q);
+        ep.target = compose_target(
+            &ep.target,
+            &tcp.translation.vector,
+            &V3::new(a[0], a[1], a[2]),
+            &V3::new(a[3], a[4], a[5]),
+        );
+        let ik = self.robot.ik(&ep.target, &q);
+        if let Some(sol) = ik {
+            ep.world.arm_target.copy_from_slice(&sol[..6]);
+        }
+        ep.world.set_finger_target(gripper_to_finger(a[6]));
+        for _ in 0..SUBSTEPS {
+            ep.world.substep(&self.robot);
+        }
+        ep.t += 1;
+        let flags = Self::evaluate(&self.robot, ep);
+        let info = StepInfo {
+            t: ep.t,
+            flags,
+            truncated: ep.t >= ep.task.max_steps(),
+            ik_failed: ik.is_none(),
+        };
+        let render = self.cfg.render;
+        Ok((self.observe(render)?, info))
+    }
+
+    fn evaluate(robot: &RobotModel, ep: &mut Episode) -> StepFlags {
+        let w = &ep.world;
+        let src_col = w.objects[ep.src].collider;
+        let tgt_col = w.objects[ep.tgt].collider;
+        let poses = w.link_poses(robot);
+        let mut fl = [false; 2];
+        for (k, &li) in w.finger_links.iter().enumerate() {
+            if let Some(c) = w.link_colliders[li] {
+                let imp = w.pair_impulse(c, src_col);
+                let y = poses[li].rotation * V3::y();
+                let dir = if k == 0 { y } else { -y };
+                fl[k] = finger_flag(&imp, &dir, 1e-6, 60.0);
+            }
+        }
+        let grasped = fl[0] && fl[1];
+        ep.streak = if grasped { ep.streak + 1 } else { 0 };
+        let xy_move = |i: usize| {
+            let d = w.object_pose(i).translation.vector - ep.settled[i].translation.vector;
+            d.xy().norm()
+        };
+        let src_move = xy_move(ep.src);
+        let others: Vec<f64> = (0..w.objects.len())
+            .filter(|&i| i != ep.src && !ep.others.contains(&i))
+            .map(xy_move)
+            .collect();
+        let (moved_correct, moved_wrong) = moved_flags(src_move, &others);
+        let touches_other = ep.task.checks_contacts() && {
+            let mut allowed: Vec<_> = w.link_colliders.iter().flatten().copied().collect();
+            allowed.push(tgt_col);
+            w.touches_other_than(src_col, &allowed, 1e-6)
+        };
+        let on = OnTarget {
+            src_com: w.object_com(ep.src),
+            tgt_com: w.object_com(ep.tgt),
+            src_bbox: ep.src_bbox,
+            tgt_bbox: ep.tgt_bbox,
+            z_tol: ep.task.z_tolerance(),
+            touches_other,
+        }
+        .eval();
+        StepFlags {
+            is_src_obj_grasped: grasped,
+            consecutive_grasp: ep.streak >= 5,
+            moved_correct_obj: moved_correct,
+            moved_wrong_obj: moved_wrong,
+            src_on_target: on,
+            success: on,
+        }
+    }
+
+    /// Renders the current scene at the configured resolution.
+    pub fn render_frame(&self) -> Result<Frame> {
+        let ep = self.ep.as_ref().ok_or(SimError::NotReset)?;
+        Ok(self.render_with(ep, &ep.camera))
+    }
+
+    fn render_with(&self, ep: &Episode, cam: &Camera) -> Frame {
+        let w = &ep.world;
+        let (src_name, tgt_name) = ep.task.models();
+        let primitive = self.cfg.assets == AssetSource::Primitives;
+        let mut items: Vec<DrawItem<'_>> = Vec::new();
+        let table_z = ep.task.table_z();
+        items.push(DrawItem {
+            meshes: &self.table,
+            pose: Iso::translation(-0.1, 0.0, table_z - 0.05),
+            label: label::BACKGROUND,
+            rgb: primitive,
+        });
+        let links = w.link_poses(&self.robot);
+        for (li, pose) in links.iter().enumerate() {
+            if !self.robot.visuals[li].is_empty() {
+                items.push(DrawItem {
+                    meshes: &self.robot.visuals[li],
+                    pose: *pose,
+                    label: label::ROBOT,
+                    rgb: true,
+                });
+            }
+        }
+        let overlay = ep.task.is_sink() && !primitive;
+        let mut push = |name: &str, i: usize, lab: u8, rgb: bool| {
+            if let Some(o) = self.objects.get(name) {
+                items.push(DrawItem {
+                    meshes: &o.model.visual,
+                    pose: w.object_pose(i),
+                    label: lab,
+                    rgb,
+                });
+            }
+        };
+        push(src_name, ep.src, label::SOURCE, true);
+        push(tgt_name, ep.tgt, label::TARGET, !overlay);
+        for &i in &ep.others {
+            push("sink", i, label::OTHER, !overlay);
+        }
+        let bg = self
+            .backgrounds
+            .get(ep.task.background_file())
+            .and_then(|b| b.as_ref());
+        render(cam, &items, bg, [150, 150, 155])
+    }
+
+    fn observe(&self, with_images: bool) -> Result<Observation> {
+        let ep = self.ep.as_ref().ok_or(SimError::NotReset)?;
+        let q = ep.world.qpos(&self.robot);
+        let (rgb, depth, seg) = if with_images {
+            let f = self.render_with(ep, &ep.camera);
+            (f.rgb, f.depth, f.seg)
+        } else {
+            (
+                Rgb8Image::new(0, 0),
+                DepthMap::filled(0, 0, 0.0),
+                Vec::new(),
+            )
+        };
+        Ok(Observation {
+            rgb,
+            depth,
+            seg,
+            intrinsics: ep.camera.intrinsics,
+            camera_pose: to_pose(&ep.camera.cam_to_world()),
+            tcp_pose: to_pose(&self.robot.tcp_pose(&q)),
+            tcp_target: to_pose(&ep.target),
+            qpos: q,
+            instruction: ep.task.instruction().to_string(),
+        })
+    }
+
+    /// Privileged state of the current episode.
+    pub fn state(&self) -> Result<PrivilegedState> {
+        let ep = self.ep.as_ref().ok_or(SimError::NotReset)?;
+        let w = &ep.world;
+        let q = w.qpos(&self.robot);
+        let links = w
+            .link_poses(&self.robot)
+            .into_iter()
+            .enumerate()
+            .map(|(i, p)| (self.robot.links[i].clone(), p))
+            .collect();
+        Ok(PrivilegedState {
+            base: w.base,
+            tcp_base: self.robot.tcp_pose(&q),
+            tcp_target_base: ep.target,
+            qpos: q,
+            source: w.object_pose(ep.src),
+            target: w.object_pose(ep.tgt),
+            source_settled: ep.settled[ep.src],
+            target_settled: ep.settled[ep.tgt],
+            source_com: w.object_com(ep.src),
+            target_com: w.object_com(ep.tgt),
+            links,
+        })
+    }
+
+    /// Source and target model names and bbox extents of the current task.
+    pub fn models(&self) -> Result<[(String, [f64; 3]); 2]> {
+        let ep = self.ep.as_ref().ok_or(SimError::NotReset)?;
+        let (s, t) = ep.task.models();
+        let ext = |n: &str| {
+            self.objects
+                .get(n)
+                .map_or([0.0; 3], |o| o.model.info.bbox.extents())
+        };
+        Ok([(s.to_string(), ext(s)), (t.to_string(), ext(t))])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn controller_target_composition() {
+        let prev = Iso::translation(0.3, 0.0, 0.1);
+        let t = compose_target(
+            &prev,
+            &V3::new(0.3, 0.0, 0.1),
+            &V3::new(0.02, 0.0, -0.01),
+            &V3::new(0.0, 0.0, 0.2),
+        );
+        assert!((t.translation.vector - V3::new(0.32, 0.0, 0.09)).norm() < 1e-12);
+        assert!((t.rotation.angle() - 0.2).abs() < 1e-12);
+        assert!((gripper_to_finger(1.0) - 0.038).abs() < 1e-12);
+        assert!((gripper_to_finger(-1.0) - 0.014).abs() < 1e-12);
+    }
+}

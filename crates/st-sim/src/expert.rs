@@ -1,0 +1,233 @@
+//! Scripted experts from privileged state (the plan of the reference rollouts): approach above
+//! the source's settled origin, descend, close, lift, carry above the target, lower, open,
+//! retreat; translation deltas clipped to 2 cm per step, and during the approach a yaw about base
+//! z (<= 0.25 rad per step) that puts the finger closing axis across the source's short axis.
+
+use st_core::Action;
+
+use crate::env::PrivilegedState;
+use crate::math::{Iso, V3};
+use crate::tasks::Task;
+
+/// One phase of the plan.
+#[derive(Clone, Debug)]
+pub struct Phase {
+    /// Name (as in the reference rollouts).
+    pub name: &'static str,
+    /// Goal TCP position in the base frame.
+    pub goal: V3,
+    /// Gripper command.
+    pub gripper: f32,
+    /// Most steps.
+    pub max_steps: usize,
+    /// Fewest steps before the phase may end early.
+    pub min_steps: usize,
+}
+
+/// Heights of the plan.
+#[derive(Clone, Copy, Debug)]
+pub struct Params {
+    /// Above the source during the approach.
+    pub approach_dz: f64,
+    /// Lift height.
+    pub lift_dz: f64,
+    /// Carry height above the target.
+    pub carry_dz: f64,
+    /// Release height above the target.
+    pub place_dz: f64,
+    /// Retreat height above the target.
+    pub retreat_dz: f64,
+    /// Yaw the gripper to the source's short axis.
+    pub align_yaw: bool,
+}
+
+impl Params {
+    /// The reference expert's heights for `task`.
+    #[must_use]
+    pub fn for_task(task: Task) -> Self {
+        match task {
+            Task::Eggplant => Self {
+                approach_dz: 0.08,
+                lift_dz: 0.12,
+                carry_dz: 0.12,
+                place_dz: 0.08,
+                retreat_dz: 0.14,
+                align_yaw: true,
+            },
+            Task::Stack => Self {
+                approach_dz: 0.08,
+                lift_dz: 0.10,
+                carry_dz: 0.10,
+                place_dz: 0.045,
+                retreat_dz: 0.12,
+                align_yaw: true,
+            },
+            Task::Spoon | Task::Carrot => Self {
+                approach_dz: 0.08,
+                lift_dz: 0.10,
+                carry_dz: 0.10,
+                place_dz: 0.05,
+                retreat_dz: 0.12,
+                align_yaw: true,
+            },
+        }
+    }
+}
+
+/// Translation clip per step.
+pub const MAX_TRANS: f64 = 0.02;
+/// Rotation clip per step.
+pub const MAX_ROT: f64 = 0.25;
+
+/// The scripted expert of one episode.
+#[derive(Clone, Debug)]
+pub struct Expert {
+    /// The plan.
+    pub plan: Vec<Phase>,
+    /// The total yaw to apply during the approach.
+    pub yaw_alignment: f64,
+    phase: usize,
+    in_phase: usize,
+    yaw_left: f64,
+}
+
+/// The yaw about base z that turns the TCP's y axis onto the object's y axis, mod 180 degrees.
+#[must_use]
+pub fn alignment_yaw(tcp_base: &Iso, obj_base: &Iso) -> f64 {
+    let e = tcp_base.rotation * V3::y();
+    let o = obj_base.rotation * V3::y();
+    let mut a = (e.x * o.y - e.y * o.x).atan2(e.x * o.x + e.y * o.y);
+    let pi = std::f64::consts::PI;
+    while a > pi / 2.0 {
+        a -= pi;
+    }
+    while a <= -pi / 2.0 {
+        a += pi;
+    }
+    a
+}
+
+impl Expert {
+    /// Plans from the settled poses of the current episode.
+    #[must_use]
+    pub fn new(s: &PrivilegedState, params: Params) -> Self {
+        let inv = s.base.inverse();
+        let src = inv * s.source_settled;
+        let tgt = inv * s.target_settled;
+        let sp = src.translation.vector;
+        let tp = tgt.translation.vector;
+        let up = |p: V3, dz: f64| V3::new(p.x, p.y, p.z + dz);
+        let plan = vec![
+            Phase {
+                name: "approach",
+                goal: up(sp, params.approach_dz),
+                gripper: 1.0,
+                max_steps: 15,
+                min_steps: 2,
+            },
+            Phase {
+                name: "descend",
+                goal: sp,
+                gripper: 1.0,
+                max_steps: 8,
+                min_steps: 2,
+            },
+            Phase {
+                name: "close",
+                goal: sp,
+                gripper: -1.0,
+                max_steps: 4,
+                min_steps: 4,
+            },
+            Phase {
+                name: "lift",
+                goal: up(sp, params.lift_dz),
+                gripper: -1.0,
+                max_steps: 8,
+                min_steps: 2,
+            },
+            Phase {
+                name: "carry",
+                goal: up(tp, params.carry_dz),
+                gripper: -1.0,
+                max_steps: 12,
+                min_steps: 2,
+            },
+            Phase {
+                name: "lower",
+                goal: up(tp, params.place_dz),
+                gripper: -1.0,
+                max_steps: 8,
+                min_steps: 2,
+            },
+            Phase {
+                name: "open",
+                goal: up(tp, params.place_dz),
+                gripper: 1.0,
+                max_steps: 4,
+                min_steps: 4,
+            },
+            Phase {
+                name: "retreat",
+                goal: up(tp, params.retreat_dz),
+                gripper: 1.0,
+                max_steps: usize::MAX,
+                min_steps: usize::MAX,
+            },
+        ];
+        let yaw = if params.align_yaw {
+            alignment_yaw(&s.tcp_target_base, &src)
+        } else {
+            0.0
+        };
+        Self {
+            plan,
+            yaw_alignment: yaw,
+            phase: 0,
+            in_phase: 0,
+            yaw_left: yaw,
+        }
+    }
+
+    /// The current phase's name.
+    #[must_use]
+    pub fn phase_name(&self) -> &'static str {
+        self.plan[self.phase.min(self.plan.len() - 1)].name
+    }
+
+    /// The next action, from the controller's target pose (base frame).
+    pub fn act(&mut self, target_base: &Iso) -> Action {
+        let p = target_base.translation.vector;
+        loop {
+            let ph = &self.plan[self.phase];
+            let near = (ph.goal - p).norm() < 1e-3;
+            let yaw_pending = self.phase == 0 && self.yaw_left.abs() > 1e-9;
+            let done = self.in_phase >= ph.max_steps
+                || (self.in_phase >= ph.min_steps && near && !yaw_pending);
+            if done && self.phase + 1 < self.plan.len() {
+                self.phase += 1;
+                self.in_phase = 0;
+            } else {
+                break;
+            }
+        }
+        let ph = &self.plan[self.phase];
+        let d = ph.goal - p;
+        let clip = |v: f64| v.clamp(-MAX_TRANS, MAX_TRANS);
+        let mut rz = 0.0;
+        if self.phase == 0 {
+            rz = self.yaw_left.clamp(-MAX_ROT, MAX_ROT);
+            self.yaw_left -= rz;
+        }
+        self.in_phase += 1;
+        Action::from_array([
+            clip(d.x) as f32,
+            clip(d.y) as f32,
+            clip(d.z) as f32,
+            0.0,
+            0.0,
+            rz as f32,
+            ph.gripper,
+        ])
+    }
+}
