@@ -7,6 +7,7 @@
 //! 3 %) are not scored. The same scoring of OpenCV's `calcOpticalFlowPyrLK` (same frames, points,
 //! window and levels) is kept in `fixtures/open3d_opencv_lk.json`, written by
 //! `tools/bench/lk_opencv.py --open3d-fixture`.
+#![allow(clippy::unwrap_used, reason = "tests")]
 
 mod tracker_common;
 

@@ -1,4 +1,5 @@
 //! Streaming Lucas–Kanade: agreement with window mode, the buffer span, re-seeding, reset.
+#![allow(clippy::unwrap_used, reason = "tests")]
 
 mod tracker_common;
 

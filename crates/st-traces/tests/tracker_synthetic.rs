@@ -1,4 +1,5 @@
 //! Lucas–Kanade on synthetic textured sequences with exactly known motion.
+#![allow(clippy::unwrap_used, reason = "tests")]
 
 mod tracker_common;
 

@@ -240,17 +240,21 @@ pub(crate) fn track_point(
                 let r0 = &ln.img.data[i0..i0 + stride + 1];
                 let r1 = &ln.img.data[i0 + ns..i0 + ns + stride + 1];
                 let o = r * stride;
-                let iw = &scratch.iwin[o..o + stride];
-                let gx = &scratch.ixwin[o..o + stride];
-                let gy = &scratch.iywin[o..o + stride];
-                for k in (0..stride).step_by(LANES) {
+                let iw = scratch.iwin[o..o + stride].chunks_exact(LANES);
+                let gx = scratch.ixwin[o..o + stride].chunks_exact(LANES);
+                let gy = scratch.iywin[o..o + stride].chunks_exact(LANES);
+                for (k, ((iw, gx), gy)) in iw.zip(gx).zip(gy).enumerate() {
+                    let c0 = k * LANES;
+                    let (Some(a), Some(b)) =
+                        (r0.get(c0..c0 + LANES + 1), r1.get(c0..c0 + LANES + 1))
+                    else {
+                        continue;
+                    };
                     for l in 0..LANES {
-                        let c = k + l;
-                        let jv =
-                            wj[0] * r0[c] + wj[1] * r0[c + 1] + wj[2] * r1[c] + wj[3] * r1[c + 1];
-                        let d = jv - iw[c];
-                        acc1[l] += d * gx[c];
-                        acc2[l] += d * gy[c];
+                        let jv = wj[0] * a[l] + wj[1] * a[l + 1] + wj[2] * b[l] + wj[3] * b[l + 1];
+                        let d = jv - iw[l];
+                        acc1[l] += d * gx[l];
+                        acc2[l] += d * gy[l];
                     }
                 }
             }
