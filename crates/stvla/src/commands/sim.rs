@@ -1,10 +1,378 @@
-//! `stvla sim`.
+//! `stvla sim`: the Bridge tabletop simulator (run, render, replay, record).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use st_sim::rollout::{load_actions, replay, replay_json, run_expert, write_render, StepRecord};
+use st_sim::{AssetSource, Env, EnvConfig, Task};
 
 /// Arguments of `stvla sim`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Assets folder with ManiSkill2_real2sim's `data/` layout (default: `$STVLA_ASSETS`, then
+    /// `../shared/assets/simpler_bridge`, else a primitive scene).
+    #[arg(long, global = true)]
+    assets: Option<PathBuf>,
+    /// What to do.
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(clap::Subcommand, Debug)]
+enum Cmd {
+    /// Run one episode with a policy; writes `episode.gif`, `metrics.json`.
+    Run(RunArgs),
+    /// Write the first observation after settling: rgb.png, depth_mm.png, seg.png, state.json.
+    Render(RenderArgs),
+    /// Execute a recorded action list open loop and write per-step poses and flags.
+    Replay(ReplayArgs),
+    /// Record scripted episodes (frames, depth, actions, states, metrics) into an episode store.
+    Record(RecordArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct RecordArgs {
+    /// Comma-separated tasks, or `all`.
+    #[arg(long, default_value = "all")]
+    tasks: String,
+    /// Episode ids as a range `A..B` (end exclusive) or a comma list.
+    #[arg(long, default_value = "0..24")]
+    episodes: String,
+    /// Seed recorded with each episode.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The episode store folder (created if missing, appended to otherwise).
+    #[arg(long)]
+    out: PathBuf,
+    /// Image width of the recorded frames (intrinsics scale with it).
+    #[arg(long, default_value_t = 640)]
+    width: usize,
+    /// Image height.
+    #[arg(long, default_value_t = 480)]
+    height: usize,
+    /// Leave depth out of the recorded steps.
+    #[arg(long)]
+    no_depth: bool,
+}
+
+#[derive(clap::Args, Debug)]
+struct Common {
+    /// spoon, carrot, stack, eggplant, or SimplerEnv's name (e.g. widowx_carrot_on_plate).
+    #[arg(long)]
+    task: String,
+    /// Episode id, 0..24.
+    #[arg(long, default_value_t = 0)]
+    episode: usize,
+    /// Seed recorded with the episode.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    #[command(flatten)]
+    common: Common,
+    /// Policy: `scripted` (privileged expert).
+    #[arg(long, default_value = "scripted")]
+    policy: String,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Width of the GIF frames (the sim renders at 640x480; 0 = no GIF).
+    #[arg(long, default_value_t = 320)]
+    gif_width: usize,
+}
+
+#[derive(clap::Args, Debug)]
+struct RenderArgs {
+    #[command(flatten)]
+    common: Common,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Image width (intrinsics scale with it).
+    #[arg(long, default_value_t = 640)]
+    width: usize,
+    /// Image height.
+    #[arg(long, default_value_t = 480)]
+    height: usize,
+}
+
+#[derive(clap::Args, Debug)]
+struct ReplayArgs {
+    #[command(flatten)]
+    common: Common,
+    /// `{"actions": [[7 floats], ...]}` or a reference rollout JSON.
+    #[arg(long)]
+    actions: PathBuf,
+    /// Output JSON.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn env(assets: Option<&Path>, width: usize, height: usize, render: bool) -> anyhow::Result<Env> {
+    let source = AssetSource::resolve(assets);
+    eprintln!("stvla sim: {}", source.describe());
+    Ok(Env::new(EnvConfig {
+        assets: source,
+        width,
+        height,
+        render,
+    })?)
+}
+
+fn task_of(c: &Common) -> anyhow::Result<Task> {
+    let t = Task::parse(&c.task)?;
+    if c.episode >= st_sim::tasks::EPISODES {
+        return Err(st_sim::SimError::EpisodeOutOfRange(c.episode).into());
+    }
+    Ok(t)
+}
 
 /// Runs `stvla sim`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`stvla sim` is not built yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let assets = args.assets.as_deref();
+    match args.command {
+        Cmd::Render(a) => {
+            let task = task_of(&a.common)?;
+            let mut env = env(assets, a.width, a.height, true)?;
+            let obs = env.reset(task, a.common.episode, a.common.seed)?;
+            write_render(&env, &obs, &a.out)?;
+            println!(
+                "wrote {}/{{rgb.png,depth_mm.png,seg.png,state.json}}",
+                a.out.display()
+            );
+            Ok(())
+        }
+        Cmd::Replay(a) => {
+            let task = task_of(&a.common)?;
+            let actions = load_actions(&a.actions)?;
+            let mut env = env(assets, 640, 480, false)?;
+            let (initial, rec) = replay(&mut env, task, a.common.episode, a.common.seed, &actions)?;
+            let text = serde_json::to_string_pretty(&replay_json(&initial, &rec))?;
+            st_core::io::write_atomic(&a.out, text.as_bytes())?;
+            println!(
+                "replayed {} actions: success={} grasped={} -> {}",
+                rec.steps.len(),
+                rec.score.success,
+                rec.score.grasped,
+                a.out.display()
+            );
+            Ok(())
+        }
+        Cmd::Run(a) => run_episode(assets, &a),
+        Cmd::Record(a) => record(assets, &a),
+    }
+}
+
+/// Parses `A..B` (end exclusive) or `a,b,c`, every id in `0..24`.
+fn parse_episodes(s: &str) -> anyhow::Result<Vec<usize>> {
+    let ids: Vec<usize> = if let Some((a, b)) = s.split_once("..") {
+        let a: usize = a
+            .trim()
+            .parse()
+            .with_context(|| format!("--episodes {s:?}: bad start"))?;
+        let b: usize = b
+            .trim()
+            .parse()
+            .with_context(|| format!("--episodes {s:?}: bad end"))?;
+        (a..b).collect()
+    } else {
+        s.split(',')
+            .map(|x| {
+                x.trim()
+                    .parse::<usize>()
+                    .with_context(|| format!("--episodes {s:?}: bad id {x:?}"))
+            })
+            .collect::<anyhow::Result<_>>()?
+    };
+    if ids.is_empty() {
+        anyhow::bail!("--episodes {s:?} selects no episode");
+    }
+    if let Some(&bad) = ids.iter().find(|&&i| i >= st_sim::tasks::EPISODES) {
+        return Err(st_sim::SimError::EpisodeOutOfRange(bad).into());
+    }
+    Ok(ids)
+}
+
+fn parse_tasks(s: &str) -> anyhow::Result<Vec<Task>> {
+    if s.trim() == "all" {
+        return Ok(Task::ALL.to_vec());
+    }
+    Ok(s.split(',').map(Task::parse).collect::<Result<_, _>>()?)
+}
+
+fn ee_state(obs: &st_sim::Observation) -> [f32; 7] {
+    let t = st_sim::math::from_pose(&obs.tcp_pose);
+    let (r, p, y) = t.rotation.euler_angles();
+    let v = t.translation.vector;
+    let open = ((obs.qpos[6] - 0.015) / (0.037 - 0.015)).clamp(0.0, 1.0);
+    [
+        v.x as f32,
+        v.y as f32,
+        v.z as f32,
+        r as f32,
+        p as f32,
+        y as f32,
+        open as f32,
+    ]
+}
+
+fn record(assets: Option<&Path>, a: &RecordArgs) -> anyhow::Result<()> {
+    use st_core::episode::{Episode, EpisodeMeta, Metric, Step};
+    let tasks = parse_tasks(&a.tasks)?;
+    let ids = parse_episodes(&a.episodes)?;
+    let mut env = env(assets, a.width, a.height, true)?;
+    let mut store = st_data::EpisodeStore::open_or_create(&a.out)?;
+    let bar = indicatif::ProgressBar::new((tasks.len() * ids.len()) as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} episodes {msg} [{elapsed_precise}<{eta_precise}]",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let (mut n_sr, mut n_gcs) = (0usize, 0usize);
+    for &task in &tasks {
+        for &id in &ids {
+            bar.set_message(format!("{} {id}", task.alias()));
+            let mut meta = EpisodeMeta {
+                task: task.simpler_name().into(),
+                episode_id: id.to_string(),
+                seed: Some(a.seed),
+                source: "st-sim".into(),
+                ..EpisodeMeta::default()
+            };
+            meta.extra
+                .insert("assets".into(), env.config().assets.describe());
+            meta.extra.insert("policy".into(), "scripted".into());
+            let mut ep = Episode::new(task.instruction(), meta);
+            let mut pending: Option<st_sim::Observation> = None;
+            let no_depth = a.no_depth;
+            let max = task.max_steps();
+            let mut cb = |obs: &st_sim::Observation, r: &StepRecord| -> st_sim::error::Result<()> {
+                if let Some(prev) = pending.take() {
+                    let mut step = Step::new(
+                        prev.rgb.clone(),
+                        st_core::Action::from_array(r.action),
+                        ee_state(&prev),
+                    );
+                    if !no_depth {
+                        step.depth = Some(prev.depth.clone());
+                    }
+                    let f = r.flags;
+                    for (k, v) in [
+                        ("is_src_obj_grasped", f.is_src_obj_grasped),
+                        ("consecutive_grasp", f.consecutive_grasp),
+                        ("moved_correct_obj", f.moved_correct_obj),
+                        ("moved_wrong_obj", f.moved_wrong_obj),
+                        ("src_on_target", f.src_on_target),
+                        ("success", f.success),
+                        ("is_first", r.t == 1),
+                        ("is_last", r.t == max),
+                    ] {
+                        step.metrics.insert(k.into(), Metric::Bool(v));
+                    }
+                    ep.push(step);
+                }
+                pending = Some(obs.clone());
+                Ok(())
+            };
+            let rec = run_expert(&mut env, task, id, a.seed, Some(&mut cb))?;
+            let cam = if task.is_sink() {
+                st_sim::camera::Camera::sink()
+            } else {
+                st_sim::camera::Camera::flat()
+            }
+            .at_resolution(a.width, a.height);
+            ep.intrinsics = Some(cam.intrinsics);
+            ep.camera_pose = Some(st_sim::math::to_pose(&cam.cam_to_world()));
+            ep.metrics
+                .insert("success".into(), Metric::Bool(rec.score.success));
+            ep.metrics
+                .insert("grasped".into(), Metric::Bool(rec.score.grasped));
+            store.write_episode(&ep)?;
+            n_sr += usize::from(rec.score.success);
+            n_gcs += usize::from(rec.score.grasped);
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    let n = tasks.len() * ids.len();
+    println!(
+        "recorded {n} episodes into {} (SR {n_sr}/{n}, GCS {n_gcs}/{n})",
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn run_episode(assets: Option<&Path>, a: &RunArgs) -> anyhow::Result<()> {
+    let task = task_of(&a.common)?;
+    if a.policy != "scripted" {
+        anyhow::bail!("unknown policy {:?}: expected `scripted`", a.policy);
+    }
+    let want_gif = a.gif_width > 0;
+    let mut env = env(assets, 640, 480, want_gif)?;
+    let mut frames: Vec<image::RgbaImage> = Vec::new();
+    let gw = a.gif_width.max(2);
+    let gh = gw * 3 / 4;
+    let mut cb = |obs: &st_sim::Observation, _r: &StepRecord| -> st_sim::error::Result<()> {
+        if want_gif && obs.rgb.width > 0 {
+            let mut f = image::RgbaImage::new(gw as u32, gh as u32);
+            for (x, y, p) in f.enumerate_pixels_mut() {
+                let c = obs.rgb.pixel(
+                    x as usize * obs.rgb.width / gw,
+                    y as usize * obs.rgb.height / gh,
+                );
+                *p = image::Rgba([c[0], c[1], c[2], 255]);
+            }
+            frames.push(f);
+        }
+        Ok(())
+    };
+    let rec = run_expert(
+        &mut env,
+        task,
+        a.common.episode,
+        a.common.seed,
+        Some(&mut cb),
+    )?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    if want_gif {
+        let mut bytes = Vec::new();
+        {
+            let mut enc = image::codecs::gif::GifEncoder::new_with_speed(&mut bytes, 20);
+            enc.set_repeat(image::codecs::gif::Repeat::Infinite)?;
+            for f in frames {
+                let frame =
+                    image::Frame::from_parts(f, 0, 0, image::Delay::from_numer_denom_ms(200, 1));
+                enc.encode_frame(frame)?;
+            }
+        }
+        st_core::io::write_atomic(&a.out.join("episode.gif"), &bytes)?;
+    }
+    let metrics = serde_json::json!({
+        "task": rec.task,
+        "episode_id": rec.episode_id,
+        "seed": rec.seed,
+        "instruction": rec.instruction,
+        "policy": a.policy,
+        "steps": rec.steps,
+        "gcs": rec.score.grasped,
+        "sr": rec.score.success,
+        "score": rec.score,
+    });
+    st_core::io::write_atomic(
+        &a.out.join("metrics.json"),
+        serde_json::to_string_pretty(&metrics)?.as_bytes(),
+    )?;
+    println!(
+        "{} episode {}: GCS={} SR={} ({} steps) -> {}",
+        task.alias(),
+        rec.episode_id,
+        u8::from(rec.score.grasped),
+        u8::from(rec.score.success),
+        rec.steps.len(),
+        a.out.display()
+    );
+    Ok(())
 }
