@@ -1,10 +1,411 @@
-//! `stvla data`.
+//! `stvla data`: inspect, compute statistics of, export and sample datasets (Bridge RLDS/TFRecord
+//! folders and the project's episode stores).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::Subcommand;
+use serde::Serialize;
+use st_data::rlds::{for_each_episode, DecodeImages, RldsOptions};
+use st_data::stats::{write_statistics, StatsAccumulator};
+use st_data::store::{sample_indices, EpisodeStore};
+use st_data::targets::{build_targets, TargetConfig};
+use st_data::TfdsDataset;
 
 /// Arguments of `stvla data`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    #[command(subcommand)]
+    command: DataCommand,
+}
+
+/// Where episodes come from, shared by every subcommand.
+#[derive(clap::Args, Debug, Clone)]
+struct SourceArgs {
+    /// An RLDS dataset (TFDS version folder, a folder above it, or one shard) or an episode store.
+    path: PathBuf,
+    /// Split whose shards are read (RLDS only).
+    #[arg(long, default_value = "train")]
+    split: String,
+    /// Camera key below `steps/observation/` (RLDS only; `image` for OXE `bridge` 0.1.0).
+    #[arg(long, default_value = "image_0")]
+    camera: String,
+    /// Count and skip bad records (CRC, protobuf, JPEG) instead of stopping at the first.
+    #[arg(long)]
+    skip_corrupt: bool,
+}
+
+/// Switches of the training-target transform (all on: SpatialVLA's Bridge targets).
+#[derive(clap::Args, Debug, Clone)]
+struct TargetArgs {
+    /// Raw actions: no transform at all.
+    #[arg(long)]
+    raw: bool,
+    /// Keep the first step.
+    #[arg(long)]
+    keep_first: bool,
+    /// Do not binarise the gripper.
+    #[arg(long)]
+    no_binarize: bool,
+    /// Keep the recorded xyz/rpy instead of state deltas.
+    #[arg(long)]
+    no_state_deltas: bool,
+    /// Keep the last step (only without state deltas).
+    #[arg(long)]
+    keep_last: bool,
+}
+
+impl TargetArgs {
+    fn config(&self) -> TargetConfig {
+        if self.raw {
+            return TargetConfig::raw();
+        }
+        let deltas = !self.no_state_deltas;
+        TargetConfig {
+            drop_first: !self.keep_first,
+            binarize_gripper: !self.no_binarize,
+            state_deltas: deltas,
+            drop_last: deltas || !self.keep_last,
+        }
+    }
+}
+
+#[derive(Subcommand, Debug)]
+enum DataCommand {
+    /// Per-episode summary (index, file path, length, instruction, image size, action sums, last
+    /// state) and totals.
+    Info {
+        #[command(flatten)]
+        src: SourceArgs,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Normalisation statistics of the training targets, in SpatialVLA's `statistics` JSON shape.
+    Stats {
+        #[command(flatten)]
+        src: SourceArgs,
+        #[command(flatten)]
+        targets: TargetArgs,
+        /// Output JSON file.
+        #[arg(long)]
+        out: PathBuf,
+        /// Key of the entry (default: the dataset name and version, e.g. `bridge_dataset/1.0.0`).
+        #[arg(long)]
+        name: Option<String>,
+    },
+    /// Export episodes to an episode store (PNG frames + JSON, to look at or train on).
+    Export {
+        #[command(flatten)]
+        src: SourceArgs,
+        /// Output store folder (must not hold a store yet).
+        #[arg(long)]
+        out: PathBuf,
+        /// Export at most this many episodes.
+        #[arg(long)]
+        limit: Option<usize>,
+    },
+    /// Export a seeded random subset of episodes to an episode store.
+    Sample {
+        #[command(flatten)]
+        src: SourceArgs,
+        /// How many episodes.
+        #[arg(long)]
+        episodes: usize,
+        /// Seed of the choice.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output store folder (must not hold a store yet).
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+/// One line of `stvla data info --json`.
+#[derive(Serialize, Debug)]
+struct InfoEpisode {
+    index: usize,
+    file_path: String,
+    episode_id: serde_json::Value,
+    length: usize,
+    instruction: String,
+    image_size: [usize; 2],
+    action_sum: [f64; 7],
+    state_last: [f32; 7],
+}
+
+/// `stvla data info --json`.
+#[derive(Serialize, Debug)]
+struct InfoReport {
+    episodes: Vec<InfoEpisode>,
+    total_episodes: usize,
+    total_steps: usize,
+    skipped_records: u64,
+}
+
+fn is_store(path: &Path) -> bool {
+    path.join("index.json").is_file()
+}
+
+fn rlds_options(src: &SourceArgs, decode: DecodeImages) -> RldsOptions {
+    RldsOptions {
+        camera: src.camera.clone(),
+        decode,
+    }
+}
+
+fn summary(
+    index: usize,
+    file_path: String,
+    episode_id: Option<String>,
+    instruction: String,
+    image_size: [usize; 2],
+    actions: &[[f32; 7]],
+    states: &[[f32; 7]],
+) -> InfoEpisode {
+    let mut action_sum = [0.0f64; 7];
+    for a in actions {
+        for (s, v) in action_sum.iter_mut().zip(a) {
+            *s += f64::from(*v);
+        }
+    }
+    let episode_id = match episode_id {
+        Some(id) => id
+            .parse::<i64>()
+            .map_or_else(|_| serde_json::Value::String(id), serde_json::Value::from),
+        None => serde_json::Value::Null,
+    };
+    InfoEpisode {
+        index,
+        file_path,
+        episode_id,
+        length: actions.len(),
+        instruction,
+        image_size,
+        action_sum,
+        state_last: states.last().copied().unwrap_or([0.0; 7]),
+    }
+}
+
+/// Calls `f(position, actions, states)` for each episode of the source; returns the skip count.
+fn for_each_trajectory(
+    src: &SourceArgs,
+    mut f: impl FnMut(usize, &[[f32; 7]], &[[f32; 7]]),
+) -> Result<u64> {
+    if is_store(&src.path) {
+        let store = EpisodeStore::open(&src.path)?;
+        for i in 0..store.len() {
+            let ep = store.read_episode(i)?;
+            f(i, &ep.actions(), &ep.states());
+        }
+        return Ok(0);
+    }
+    let ds = TfdsDataset::open(&src.path, &src.split)?;
+    let opts = rlds_options(src, DecodeImages::None);
+    Ok(for_each_episode(&ds, &opts, src.skip_corrupt, |i, e| {
+        f(i, &e.actions, &e.states);
+        Ok(true)
+    })?)
+}
+
+fn info(src: &SourceArgs) -> Result<InfoReport> {
+    let mut episodes = Vec::new();
+    let skipped = if is_store(&src.path) {
+        let store = EpisodeStore::open(&src.path)?;
+        for i in 0..store.len() {
+            let ep = store.read_episode(i)?;
+            let e = &store.entries()[i];
+            episodes.push(summary(
+                i,
+                ep.meta.file_path.clone(),
+                (!ep.meta.episode_id.is_empty()).then(|| ep.meta.episode_id.clone()),
+                ep.instruction.clone(),
+                e.image_size,
+                &ep.actions(),
+                &ep.states(),
+            ));
+        }
+        0
+    } else {
+        let ds = TfdsDataset::open(&src.path, &src.split)?;
+        let opts = rlds_options(src, DecodeImages::First);
+        for_each_episode(&ds, &opts, src.skip_corrupt, |i, e| {
+            episodes.push(summary(
+                i,
+                e.file_path.clone(),
+                e.episode_id.map(|v| v.to_string()),
+                e.instruction.clone(),
+                e.image_size,
+                &e.actions,
+                &e.states,
+            ));
+            Ok(true)
+        })?
+    };
+    Ok(InfoReport {
+        total_episodes: episodes.len(),
+        total_steps: episodes.iter().map(|e| e.length).sum(),
+        skipped_records: skipped,
+        episodes,
+    })
+}
+
+fn print_info(r: &InfoReport) {
+    println!(
+        "index  length    image  instruction                                   file_path                                 action_sum  /  state_last"
+    );
+    let fmt = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:+.4}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    for e in &r.episodes {
+        let tail = |s: &str, n: usize| {
+            let c: Vec<char> = s.chars().collect();
+            if c.len() > n {
+                format!("...{}", c[c.len() - (n - 3)..].iter().collect::<String>())
+            } else {
+                s.to_string()
+            }
+        };
+        let state: Vec<f64> = e.state_last.iter().map(|&v| f64::from(v)).collect();
+        println!(
+            "{:>5}  {:>6}  {:>7}  {:<44}  {:<40}  [{}]  /  [{}]",
+            e.index,
+            e.length,
+            format!("{}x{}", e.image_size[0], e.image_size[1]),
+            tail(&e.instruction, 44),
+            tail(&e.file_path, 40),
+            fmt(&e.action_sum),
+            fmt(&state)
+        );
+    }
+    println!(
+        "total: {} episodes, {} steps, {} skipped records",
+        r.total_episodes, r.total_steps, r.skipped_records
+    );
+}
+
+fn stats(src: &SourceArgs, targets: &TargetArgs, out: &Path, name: Option<&str>) -> Result<()> {
+    let cfg = targets.config();
+    let mut acc = StatsAccumulator::new();
+    let mut err = None;
+    let skipped = for_each_trajectory(src, |i, a, s| match build_targets(a, s, &cfg) {
+        Ok(t) => acc.add_episode(&t.actions),
+        Err(e) => {
+            err.get_or_insert_with(|| format!("episode {i}: {e}"));
+        }
+    })?;
+    if let Some(e) = err {
+        bail!(e);
+    }
+    let stats = acc.finish(None)?;
+    let key = match name {
+        Some(n) => n.to_string(),
+        None if is_store(&src.path) => "episode_store".to_string(),
+        None => {
+            let ds = TfdsDataset::open(&src.path, &src.split)?;
+            if ds.version.is_empty() {
+                ds.name
+            } else {
+                format!("{}/{}", ds.name, ds.version)
+            }
+        }
+    };
+    write_statistics(out, &key, &stats)?;
+    println!(
+        "{}: statistics of {} transitions from {} episodes ({} skipped records) as `{key}`",
+        out.display(),
+        stats.num_transitions,
+        stats.num_trajectories,
+        skipped
+    );
+    Ok(())
+}
+
+/// Streams episodes of the source whose position passes `keep` into a new store.
+fn export(src: &SourceArgs, out: &Path, keep: impl Fn(usize) -> bool, limit: usize) -> Result<()> {
+    let mut store = EpisodeStore::create(out)?;
+    let mut written = 0usize;
+    let skipped = if is_store(&src.path) {
+        let from = EpisodeStore::open(&src.path)?;
+        for i in (0..from.len()).filter(|&i| keep(i)).take(limit) {
+            store.write_episode(&from.read_episode(i)?)?;
+            written += 1;
+        }
+        0
+    } else {
+        let ds = TfdsDataset::open(&src.path, &src.split)?;
+        let source = if ds.version.is_empty() {
+            ds.name.clone()
+        } else {
+            format!("{}/{}", ds.name, ds.version)
+        };
+        // Decode frames only of the episodes kept.
+        let opts = rlds_options(src, DecodeImages::None);
+        for_each_episode(&ds, &opts, src.skip_corrupt, |i, mut e| {
+            if written >= limit {
+                return Ok(false);
+            }
+            if keep(i) {
+                match e.decode_all() {
+                    Ok(()) => {
+                        store.write_episode(&e.to_episode(&source)?)?;
+                        written += 1;
+                    }
+                    Err(err) if src.skip_corrupt => {
+                        eprintln!("stvla: skipping {err}");
+                    }
+                    Err(err) => return Err(err),
+                }
+            }
+            Ok(true)
+        })?
+    };
+    println!(
+        "{}: wrote {written} episodes ({skipped} skipped records)",
+        out.display()
+    );
+    Ok(())
+}
 
 /// Runs `stvla data`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`stvla data` is not built yet")
+pub fn run(args: Args) -> Result<()> {
+    match args.command {
+        DataCommand::Info { src, json } => {
+            let r = info(&src)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                print_info(&r);
+            }
+            Ok(())
+        }
+        DataCommand::Stats {
+            src,
+            targets,
+            out,
+            name,
+        } => stats(&src, &targets, &out, name.as_deref()),
+        DataCommand::Export { src, out, limit } => {
+            export(&src, &out, |_| true, limit.unwrap_or(usize::MAX))
+        }
+        DataCommand::Sample {
+            src,
+            episodes,
+            seed,
+            out,
+        } => {
+            let mut total = 0usize;
+            for_each_trajectory(&src, |_, _, _| total += 1)?;
+            let picked = sample_indices(total, episodes, seed)
+                .with_context(|| format!("sampling from {}", src.path.display()))?;
+            println!(
+                "picked {} of {total} episodes with seed {seed}: {picked:?}",
+                picked.len()
+            );
+            export(&src, &out, |i| picked.binary_search(&i).is_ok(), usize::MAX)
+        }
+    }
 }

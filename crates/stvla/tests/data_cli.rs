@@ -1,0 +1,315 @@
+//! `stvla data` end to end on the Bridge debug shard: info (text and JSON), stats, export,
+//! sample, and corrupted / truncated copies with and without `--skip-corrupt`.
+#![allow(clippy::unwrap_used, reason = "test helpers panic on bad fixtures")]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+use st_data::example::{feature, Example};
+use st_data::tfrecord::{encode_record, TfRecordReader};
+
+const SHARD: &str = "bridge_dataset-train.tfrecord-00000-of-00001";
+
+fn dataset() -> Option<PathBuf> {
+    st_core::shared::shared_data("bridge_rlds_debug/bridge_dataset/1.0.0")
+}
+
+fn fixture() -> Value {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../st-data/tests/fixtures/bridge_debug_tf.json");
+    serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+}
+
+fn stvla(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_stvla"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A copy of the dataset folder with the shard bytes replaced by `edit(bytes)`.
+fn copy_with(src: &Path, edit: impl FnOnce(Vec<u8>) -> Vec<u8>) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for f in ["dataset_info.json", "features.json"] {
+        std::fs::copy(src.join(f), dir.path().join(f)).unwrap();
+    }
+    let bytes = std::fs::read(src.join(SHARD)).unwrap();
+    std::fs::write(dir.path().join(SHARD), edit(bytes)).unwrap();
+    dir
+}
+
+fn offsets(src: &Path) -> Vec<(u64, usize)> {
+    TfRecordReader::open(src.join(SHARD))
+        .unwrap()
+        .map(|r| {
+            let r = r.unwrap();
+            (r.offset, r.data.len())
+        })
+        .collect()
+}
+
+fn info_json(path: &Path, extra: &[&str]) -> Value {
+    let mut args = vec!["data", "info", s(path), "--json"];
+    args.extend_from_slice(extra);
+    let (ok, out, err) = stvla(&args);
+    assert!(ok, "{err}");
+    serde_json::from_str(&out).unwrap()
+}
+
+#[test]
+fn info_matches_tensorflow() {
+    let Some(src) = dataset() else { return };
+    let fx = fixture();
+    let v = info_json(&src, &[]);
+    assert_eq!(v["total_episodes"], 25);
+    assert_eq!(v["total_steps"], 250);
+    assert_eq!(v["skipped_records"], 0);
+    let eps = v["episodes"].as_array().unwrap();
+    for (i, (e, w)) in eps
+        .iter()
+        .zip(fx["episodes"].as_array().unwrap())
+        .enumerate()
+    {
+        assert_eq!(e["index"], i);
+        assert_eq!(e["file_path"], w["file_path"]);
+        assert_eq!(e["episode_id"], w["episode_id"]);
+        assert_eq!(e["length"], 10);
+        assert_eq!(e["instruction"], w["instruction"]);
+        assert_eq!(e["image_size"], serde_json::json!([64, 64]));
+        for d in 0..7 {
+            let (a, b) = (
+                e["action_sum"][d].as_f64().unwrap(),
+                w["action_sum"][d].as_f64().unwrap(),
+            );
+            assert!(
+                (a - b).abs() < 1e-9,
+                "episode {i} action_sum[{d}] {a} vs {b}"
+            );
+            assert_eq!(
+                e["state_last"][d].as_f64().unwrap() as f32,
+                w["states"][9][d].as_f64().unwrap() as f32
+            );
+        }
+    }
+    let (ok, text, _) = stvla(&["data", "info", s(&src)]);
+    assert!(ok);
+    assert!(text.contains("put carrot on plate"));
+    assert!(text.contains("total: 25 episodes, 250 steps, 0 skipped records"));
+}
+
+#[test]
+fn corrupted_byte_named_and_skipped() {
+    let Some(src) = dataset() else { return };
+    let recs = offsets(&src);
+    let (off, len) = recs[3];
+    let dir = copy_with(&src, |mut b| {
+        b[off as usize + 12 + len / 2] ^= 0x10;
+        b
+    });
+    let (ok, _, err) = stvla(&["data", "info", s(dir.path())]);
+    assert!(!ok);
+    assert!(
+        err.contains(SHARD) && err.contains("record 3") && err.contains("data CRC"),
+        "{err}"
+    );
+    let v = info_json(dir.path(), &["--skip-corrupt"]);
+    assert_eq!(v["total_episodes"], 24);
+    assert_eq!(v["skipped_records"], 1);
+    assert!(!err.contains("panicked"));
+
+    // A bad length: the header CRC fails and the reader resyncs on the next record.
+    let (off, _) = recs[5];
+    let dir = copy_with(&src, |mut b| {
+        b[off as usize + 1] ^= 0x01;
+        b
+    });
+    let (ok, _, err) = stvla(&["data", "info", s(dir.path())]);
+    assert!(
+        !ok && err.contains("record 5") && err.contains("length CRC"),
+        "{err}"
+    );
+    let v = info_json(dir.path(), &["--skip-corrupt"]);
+    assert_eq!(v["total_episodes"], 24);
+    assert_eq!(v["skipped_records"], 1);
+}
+
+#[test]
+fn truncated_file_named_and_skipped() {
+    let Some(src) = dataset() else { return };
+    let (off, len) = *offsets(&src).last().unwrap();
+    let dir = copy_with(&src, |b| b[..off as usize + 12 + len / 3].to_vec());
+    let (ok, _, err) = stvla(&["data", "info", s(dir.path())]);
+    assert!(!ok);
+    assert!(
+        err.contains(SHARD) && err.contains("record 24") && err.contains("truncated"),
+        "{err}"
+    );
+    let v = info_json(dir.path(), &["--skip-corrupt"]);
+    assert_eq!(v["total_episodes"], 24);
+    assert_eq!(v["skipped_records"], 1);
+}
+
+#[test]
+fn protobuf_and_jpeg_faults_named() {
+    let Some(src) = dataset() else { return };
+    let first = TfRecordReader::open(src.join(SHARD))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .data;
+    let mut ex = Example::decode_bytes(&first).unwrap();
+    let f = ex
+        .features
+        .as_mut()
+        .unwrap()
+        .feature
+        .get_mut("steps/observation/image_0")
+        .unwrap();
+    if let Some(feature::Kind::BytesList(l)) = &mut f.kind {
+        l.value[0] = b"\xff\xd8 not a jpeg".to_vec();
+    }
+    let dir = copy_with(&src, |_| {
+        let mut b = encode_record(&first);
+        b.extend(encode_record(&[0x0a, 0xff, 0xff, 0x01]));
+        b.extend(encode_record(&ex.to_bytes()));
+        b
+    });
+    let (ok, _, err) = stvla(&["data", "info", s(dir.path())]);
+    assert!(
+        !ok && err.contains("record 1") && err.contains("protobuf"),
+        "{err}"
+    );
+    let (ok, out, err) = stvla(&["data", "info", s(dir.path()), "--json", "--skip-corrupt"]);
+    assert!(ok, "{err}");
+    let v: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["total_episodes"], 1);
+    assert_eq!(v["skipped_records"], 2);
+    let store = dir.path().join("out");
+    let (ok, _, err) = stvla(&["data", "export", s(dir.path()), "--out", s(&store)]);
+    assert!(!ok && err.contains("record 1"), "{err}");
+}
+
+#[test]
+fn stats_match_numpy() {
+    let Some(src) = dataset() else { return };
+    let fx = fixture();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("stats.json");
+    let (ok, _, err) = stvla(&["data", "stats", s(&src), "--out", s(&out)]);
+    assert!(ok, "{err}");
+    let v: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let e = &v["bridge_dataset/1.0.0"];
+    assert_eq!(e["num_transitions"], 200);
+    assert_eq!(e["num_trajectories"], 25);
+    assert_eq!(
+        e["action"]["mask"],
+        serde_json::json!([true, true, true, true, true, true, false])
+    );
+    for key in ["mean", "std", "min", "max", "q01", "q99"] {
+        for d in 0..7 {
+            let a = e["action"][key][d].as_f64().unwrap();
+            let b = fx["target_stats"][key][d].as_f64().unwrap();
+            assert!(
+                (a - b).abs() <= 1e-9 * (1.0 + b.abs()),
+                "{key}[{d}] {a} vs {b}"
+            );
+        }
+    }
+    // Raw statistics differ (the gripper mean of raw actions is not the binarised one).
+    let raw = dir.path().join("raw.json");
+    let (ok, _, _) = stvla(&[
+        "data",
+        "stats",
+        s(&src),
+        "--raw",
+        "--out",
+        s(&raw),
+        "--name",
+        "r",
+    ]);
+    assert!(ok);
+    let r: Value = serde_json::from_slice(&std::fs::read(&raw).unwrap()).unwrap();
+    assert_eq!(r["r"]["num_transitions"], 250);
+}
+
+#[test]
+fn export_and_seeded_sample() {
+    let Some(src) = dataset() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    let (ok, _, err) = stvla(&[
+        "data",
+        "export",
+        s(&src),
+        "--out",
+        s(&store),
+        "--limit",
+        "6",
+    ]);
+    assert!(ok, "{err}");
+    let st = st_data::EpisodeStore::open(&store).unwrap();
+    assert_eq!(st.len(), 6);
+    let ep = st.read_episode(4).unwrap();
+    assert_eq!(ep.len(), 10);
+    assert_eq!((ep.steps[0].rgb.width, ep.steps[0].rgb.height), (64, 64));
+    assert_eq!(ep.instruction, fixture()["episodes"][4]["instruction"]);
+    assert!(store.join("episode_000004/rgb/0009.png").is_file());
+    // info reads the store too.
+    let v = info_json(&store, &[]);
+    assert_eq!(v["total_steps"], 60);
+    // Exporting into an existing store is refused.
+    let (ok, _, err) = stvla(&["data", "export", s(&src), "--out", s(&store)]);
+    assert!(!ok && err.contains("already an episode store"), "{err}");
+
+    let sample = |seed: &str, name: &str| {
+        let out = dir.path().join(name);
+        let (ok, text, err) = stvla(&[
+            "data",
+            "sample",
+            s(&src),
+            "--episodes",
+            "5",
+            "--seed",
+            seed,
+            "--out",
+            s(&out),
+        ]);
+        assert!(ok, "{err}");
+        let st = st_data::EpisodeStore::open(&out).unwrap();
+        assert_eq!(st.len(), 5);
+        // The records the episodes came from, as the exported metadata names them.
+        (0..5)
+            .map(|i| st.read_episode(i).unwrap().meta.extra["record"].clone())
+            .chain(
+                text.lines()
+                    .filter(|l| l.starts_with("picked"))
+                    .map(String::from),
+            )
+            .collect::<Vec<_>>()
+    };
+    let a = sample("0", "a");
+    assert_eq!(a.len(), 6);
+    assert_eq!(a, sample("0", "b"));
+    assert_ne!(a, sample("1", "c"));
+    let (ok, _, err) = stvla(&[
+        "data",
+        "sample",
+        s(&src),
+        "--episodes",
+        "26",
+        "--out",
+        s(&dir.path().join("d")),
+    ]);
+    assert!(!ok && err.contains("only 25"), "{err}");
+}
