@@ -1,0 +1,399 @@
+//! HF checkpoint directories: `config.json`, single or sharded safetensors (with
+//! `model.safetensors.index.json`), memory-mapped, in f32/bf16/f16; optional `tokenizer.json` and
+//! `processor_config.json`. Tensors are validated (present, shape, dtype) as the model asks for
+//! them, and every error names the tensor or file.
+//!
+//! Name mapping lives in [`resolve_name`]: checkpoints written by transformers 5 drop the
+//! `vision_model.` level (`vision_tower.encoder...`); both layouts load.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Shape, Tensor};
+use candle_nn::VarBuilder;
+use memmap2::Mmap;
+
+use crate::config::{read_json, SpatialVlaConfig};
+use crate::error::{ModelError, Result};
+use crate::models::spatialvla::SpatialVla;
+use crate::ops::OpsMode;
+use crate::processor::ProcessorConfig;
+
+/// Where one tensor lies.
+#[derive(Debug, Clone)]
+pub struct TensorEntry {
+    /// Index of the shard in [`TensorStore::files`].
+    pub file: usize,
+    /// Stored dtype (as safetensors names it, e.g. `F32`, `BF16`).
+    pub dtype: String,
+    /// Shape.
+    pub shape: Vec<usize>,
+    start: usize,
+    end: usize,
+}
+
+/// All tensors of a checkpoint's safetensors files, memory-mapped.
+pub struct TensorStore {
+    dir: PathBuf,
+    /// The shard files.
+    pub files: Vec<PathBuf>,
+    mmaps: Vec<Mmap>,
+    /// Every tensor by stored name (sorted).
+    pub entries: BTreeMap<String, TensorEntry>,
+}
+
+impl std::fmt::Debug for TensorStore {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TensorStore")
+            .field("files", &self.files)
+            .field("tensors", &self.entries.len())
+            .finish_non_exhaustive()
+    }
+}
+
+#[allow(unsafe_code)]
+fn mmap_file(path: &Path) -> Result<Mmap> {
+    let file = std::fs::File::open(path).map_err(|source| ModelError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    // SAFETY: the checkpoint files are opened read-only and treated as immutable; like every
+    // safetensors loader we assume no other process truncates or rewrites them while mapped.
+    unsafe { Mmap::map(&file) }.map_err(|source| ModelError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn candle_dtype(st: &str) -> Option<DType> {
+    match st {
+        "F32" => Some(DType::F32),
+        "BF16" => Some(DType::BF16),
+        "F16" => Some(DType::F16),
+        _ => None,
+    }
+}
+
+/// The stored name for a name the model asks for, trying the other layout's spelling.
+#[must_use]
+pub fn resolve_name<'a>(
+    entries: &'a BTreeMap<String, TensorEntry>,
+    name: &str,
+) -> Option<(&'a String, &'a TensorEntry)> {
+    if let Some(kv) = entries.get_key_value(name) {
+        return Some(kv);
+    }
+    let alt = if let Some(rest) = name.strip_prefix("vision_tower.vision_model.") {
+        format!("vision_tower.{rest}")
+    } else if let Some(rest) = name.strip_prefix("vision_tower.") {
+        format!("vision_tower.vision_model.{rest}")
+    } else {
+        return None;
+    };
+    entries.get_key_value(&alt)
+}
+
+/// The safetensors files of a checkpoint directory: the shards named by
+/// `model.safetensors.index.json`, else `model.safetensors`, else every `*.safetensors`.
+pub fn safetensors_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let index = dir.join("model.safetensors.index.json");
+    if index.exists() {
+        #[derive(serde::Deserialize)]
+        struct Index {
+            weight_map: BTreeMap<String, String>,
+        }
+        let idx: Index = read_json(&index)?;
+        let mut files: Vec<String> = idx.weight_map.into_values().collect();
+        files.sort();
+        files.dedup();
+        return Ok(files.into_iter().map(|f| dir.join(f)).collect());
+    }
+    let single = dir.join("model.safetensors");
+    if single.exists() {
+        return Ok(vec![single]);
+    }
+    let rd = std::fs::read_dir(dir).map_err(|source| ModelError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let mut files: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(ModelError::Checkpoint {
+            dir: dir.to_path_buf(),
+            message: "no model.safetensors, model.safetensors.index.json or *.safetensors".into(),
+        });
+    }
+    Ok(files)
+}
+
+impl TensorStore {
+    /// Memory-maps and indexes `files`; a truncated or malformed file is an error naming it.
+    pub fn open(dir: &Path, files: Vec<PathBuf>) -> Result<Self> {
+        let mut mmaps = Vec::with_capacity(files.len());
+        let mut entries = BTreeMap::new();
+        for (fi, path) in files.iter().enumerate() {
+            let mm = mmap_file(path)?;
+            let st = safetensors::SafeTensors::deserialize(&mm).map_err(|e| {
+                ModelError::Safetensors {
+                    path: path.clone(),
+                    message: e.to_string(),
+                }
+            })?;
+            let base = mm.as_ptr() as usize;
+            for (name, view) in st.tensors() {
+                let data = view.data();
+                let start = data.as_ptr() as usize - base;
+                entries.insert(
+                    name,
+                    TensorEntry {
+                        file: fi,
+                        dtype: format!("{:?}", view.dtype()),
+                        shape: view.shape().to_vec(),
+                        start,
+                        end: start + data.len(),
+                    },
+                );
+            }
+            mmaps.push(mm);
+        }
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            files,
+            mmaps,
+            entries,
+        })
+    }
+
+    /// Opens a checkpoint directory's safetensors.
+    pub fn open_dir(dir: &Path) -> Result<Self> {
+        let files = safetensors_files(dir)?;
+        for f in &files {
+            if !f.exists() {
+                return Err(ModelError::Checkpoint {
+                    dir: dir.to_path_buf(),
+                    message: format!("shard {} named by the index is missing", f.display()),
+                });
+            }
+        }
+        Self::open(dir, files)
+    }
+
+    /// Loads tensor `name` (either layout's spelling) as `dtype`, checking it is stored as a float.
+    pub fn load(&self, name: &str, dtype: DType, dev: &Device) -> candle_core::Result<Tensor> {
+        let Some((stored, e)) = resolve_name(&self.entries, name) else {
+            candle_core::bail!("missing tensor `{name}`");
+        };
+        let Some(src) = candle_dtype(&e.dtype) else {
+            candle_core::bail!(
+                "tensor `{stored}` has dtype {}; expected F32, BF16 or F16",
+                e.dtype
+            );
+        };
+        let bytes = self
+            .mmaps
+            .get(e.file)
+            .and_then(|m| m.get(e.start..e.end))
+            .ok_or_else(|| candle_core::Error::Msg(format!("tensor `{stored}`: bad offsets")))?;
+        Tensor::from_raw_buffer(bytes, src, &e.shape, dev)?.to_dtype(dtype)
+    }
+
+    /// Whether `name` (either layout's spelling) is stored.
+    #[must_use]
+    pub fn contains(&self, name: &str) -> bool {
+        resolve_name(&self.entries, name).is_some()
+    }
+
+    /// The checkpoint directory.
+    #[must_use]
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// A `VarBuilder` over these tensors (validating presence, shape and dtype on each get).
+    #[must_use]
+    pub fn var_builder(&self, dtype: DType, dev: &Device) -> VarBuilder<'_> {
+        let backend: Box<dyn candle_nn::var_builder::SimpleBackend + '_> = Box::new(Backend(self));
+        VarBuilder::from_backend(backend, dtype, dev.clone())
+    }
+}
+
+struct Backend<'a>(&'a TensorStore);
+
+impl candle_nn::var_builder::SimpleBackend for Backend<'_> {
+    fn get(
+        &self,
+        s: Shape,
+        name: &str,
+        _: candle_nn::Init,
+        dtype: DType,
+        dev: &Device,
+    ) -> candle_core::Result<Tensor> {
+        if let Some((stored, e)) = resolve_name(&self.0.entries, name) {
+            if e.shape != s.dims() {
+                candle_core::bail!(
+                    "tensor `{stored}` has shape {:?}; the config expects {:?}",
+                    e.shape,
+                    s.dims()
+                );
+            }
+        }
+        self.0.load(name, dtype, dev)
+    }
+
+    fn get_unchecked(&self, name: &str, dtype: DType, dev: &Device) -> candle_core::Result<Tensor> {
+        self.0.load(name, dtype, dev)
+    }
+
+    fn contains_tensor(&self, name: &str) -> bool {
+        self.0.contains(name)
+    }
+}
+
+/// How to load a model.
+#[derive(Debug, Clone)]
+pub struct LoadOptions {
+    /// Compute dtype of the weights (default f32).
+    pub dtype: DType,
+    /// Device (default CPU).
+    pub device: Device,
+    /// Ops path (fused for inference).
+    pub mode: OpsMode,
+}
+
+impl Default for LoadOptions {
+    fn default() -> Self {
+        Self {
+            dtype: DType::F32,
+            device: Device::Cpu,
+            mode: OpsMode::Fused,
+        }
+    }
+}
+
+/// A checkpoint directory, opened: config, tensors, and the optional processor and tokenizer.
+#[derive(Debug)]
+pub struct Checkpoint {
+    /// The directory.
+    pub dir: PathBuf,
+    /// Parsed `config.json`.
+    pub config: SpatialVlaConfig,
+    /// The memory-mapped tensors.
+    pub store: TensorStore,
+    /// Parsed `processor_config.json`, when present.
+    pub processor: Option<ProcessorConfig>,
+    /// Path of `tokenizer.json`, when present.
+    pub tokenizer_path: Option<PathBuf>,
+}
+
+impl Checkpoint {
+    /// Opens `dir`: parses `config.json` (and `processor_config.json`), maps the safetensors.
+    pub fn open(dir: &Path) -> Result<Self> {
+        if !dir.is_dir() {
+            return Err(ModelError::Checkpoint {
+                dir: dir.to_path_buf(),
+                message: "not a directory".into(),
+            });
+        }
+        let config = SpatialVlaConfig::from_file(&dir.join("config.json"))?;
+        let store = TensorStore::open_dir(dir)?;
+        let pp = dir.join("processor_config.json");
+        let processor = if pp.exists() {
+            Some(ProcessorConfig::from_file(&pp)?)
+        } else {
+            None
+        };
+        let tp = dir.join("tokenizer.json");
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            config,
+            store,
+            processor,
+            tokenizer_path: tp.exists().then_some(tp),
+        })
+    }
+
+    /// A `VarBuilder` over the checkpoint's tensors.
+    #[must_use]
+    pub fn var_builder(&self, opts: &LoadOptions) -> VarBuilder<'_> {
+        self.store.var_builder(opts.dtype, &opts.device)
+    }
+
+    /// Builds the model; a missing tensor or a wrong shape/dtype is an error naming the tensor.
+    pub fn load_model(&self, opts: &LoadOptions) -> Result<SpatialVla> {
+        SpatialVla::new(&self.config, opts.mode, self.var_builder(opts)).map_err(|e| {
+            ModelError::Checkpoint {
+                dir: self.dir.clone(),
+                message: e.to_string(),
+            }
+        })
+    }
+
+    /// Loads `tokenizer.json` with the `tokenizers` crate.
+    pub fn tokenizer(&self) -> Result<tokenizers::Tokenizer> {
+        let Some(path) = &self.tokenizer_path else {
+            return Err(ModelError::Checkpoint {
+                dir: self.dir.clone(),
+                message: "no tokenizer.json".into(),
+            });
+        };
+        tokenizers::Tokenizer::from_file(path).map_err(|e| ModelError::Tokenizer {
+            path: path.clone(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Parameter counts by top-level prefix, and tensor counts by dtype.
+    #[must_use]
+    pub fn summary(&self) -> CheckpointSummary {
+        let mut by_prefix: BTreeMap<String, u64> = BTreeMap::new();
+        let mut by_dtype: BTreeMap<String, usize> = BTreeMap::new();
+        for (name, e) in &self.store.entries {
+            let prefix = name.split('.').next().unwrap_or(name).to_string();
+            *by_prefix.entry(prefix).or_default() += e.shape.iter().product::<usize>() as u64;
+            *by_dtype.entry(e.dtype.clone()).or_default() += 1;
+        }
+        CheckpointSummary {
+            by_prefix,
+            by_dtype,
+            tensors: self.store.entries.len(),
+        }
+    }
+}
+
+/// Counts for `stvla model info`.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct CheckpointSummary {
+    /// Parameters per top-level prefix (`vision_tower`, `language_model`, ...).
+    pub by_prefix: BTreeMap<String, u64>,
+    /// Tensors per stored dtype.
+    pub by_dtype: BTreeMap<String, usize>,
+    /// Number of tensors.
+    pub tensors: usize,
+}
+
+/// Reads a safetensors file of inputs or outputs into named tensors (errors name the file).
+pub fn read_tensors(path: &Path, dev: &Device) -> Result<HashMap<String, Tensor>> {
+    let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    candle_core::safetensors::load_buffer(&bytes, dev).map_err(|e| ModelError::Safetensors {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+/// Writes named tensors as a safetensors file, atomically (names sorted).
+pub fn write_tensors(path: &Path, tensors: &BTreeMap<String, Tensor>) -> Result<()> {
+    let data: Vec<(&String, &Tensor)> = tensors.iter().collect();
+    let bytes = safetensors::serialize(data, None).map_err(|e| ModelError::Safetensors {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    st_core::io::write_atomic(path, &bytes)?;
+    Ok(())
+}

@@ -1,0 +1,64 @@
+//! Prompt token sequences.
+//!
+//! * SpatialVLA / ST-VLA: `N x <image>`, `<bos>`, the lower-cased instruction, `"\n"` (no question
+//!   template); the Ego3D term uses the raw depth (SpatialVLA) or the traced depth (ST-VLA).
+//! * TraceVLA-style baseline: the original image and the image with traces drawn on it, both given
+//!   to the model: `N x <image>` (original), the separator id, `N x <image>` (traced), `<bos>`,
+//!   instruction, `"\n"`. `pixel_values` (and `depth`, `intrinsics`) then hold 2 images per
+//!   prompt, original first: the `<image>` slots are filled in order. The prompt stays one
+//!   bidirectional prefix, and positions are 1-based over the whole (2N + 2 + L)-token sequence.
+
+/// How the images enter the prompt.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InputMode {
+    /// One image (SpatialVLA with raw depth, or ST-VLA with traced depth).
+    Single,
+    /// TraceVLA-style: original and traced image, separated by `separator`.
+    TraceVla {
+        /// The separator token id (Gemma's `"\n"`, 108, in our runs).
+        separator: u32,
+    },
+}
+
+impl InputMode {
+    /// Images per prompt.
+    #[must_use]
+    pub fn images(&self) -> usize {
+        match self {
+            Self::Single => 1,
+            Self::TraceVla { .. } => 2,
+        }
+    }
+}
+
+/// The prompt ids for `text_ids` (the tokenised lower-cased instruction followed by `"\n"`).
+#[must_use]
+pub fn prompt_ids(
+    mode: InputMode,
+    image_token: u32,
+    n_image_tokens: usize,
+    bos: u32,
+    text_ids: &[u32],
+) -> Vec<u32> {
+    let mut ids = vec![image_token; n_image_tokens];
+    if let InputMode::TraceVla { separator } = mode {
+        ids.push(separator);
+        ids.extend(std::iter::repeat_n(image_token, n_image_tokens));
+    }
+    ids.push(bos);
+    ids.extend_from_slice(text_ids);
+    ids
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tracevla_sequence_layout() {
+        let s = prompt_ids(InputMode::Single, 9, 3, 2, &[5, 6]);
+        assert_eq!(s, vec![9, 9, 9, 2, 5, 6]);
+        let t = prompt_ids(InputMode::TraceVla { separator: 108 }, 9, 3, 2, &[5]);
+        assert_eq!(t, vec![9, 9, 9, 108, 9, 9, 9, 2, 5]);
+    }
+}
