@@ -102,13 +102,15 @@ impl SiglipVisionConfig {
         }
     }
     fn validate(&self) -> Result<()> {
-        if self.patch_size == 0 || self.image_size % self.patch_size != 0 {
+        if self.patch_size == 0 || !self.image_size.is_multiple_of(self.patch_size) {
             return Err(ModelError::Config(format!(
                 "vision_config.image_size {} is not a multiple of patch_size {}",
                 self.image_size, self.patch_size
             )));
         }
-        if self.num_attention_heads == 0 || self.hidden_size % self.num_attention_heads != 0 {
+        if self.num_attention_heads == 0
+            || !self.hidden_size.is_multiple_of(self.num_attention_heads)
+        {
             return Err(ModelError::Config(format!(
                 "vision_config.hidden_size {} is not a multiple of num_attention_heads {}",
                 self.hidden_size, self.num_attention_heads
@@ -248,14 +250,17 @@ impl Gemma2Config {
         }
     }
     fn validate(&self) -> Result<()> {
-        if self.num_key_value_heads == 0 || self.num_attention_heads % self.num_key_value_heads != 0
+        if self.num_key_value_heads == 0
+            || !self
+                .num_attention_heads
+                .is_multiple_of(self.num_key_value_heads)
         {
             return Err(ModelError::Config(format!(
                 "text_config.num_attention_heads {} is not a multiple of num_key_value_heads {}",
                 self.num_attention_heads, self.num_key_value_heads
             )));
         }
-        if self.head_dim % 2 != 0 {
+        if !self.head_dim.is_multiple_of(2) {
             return Err(ModelError::Config(format!(
                 "text_config.head_dim {} must be even (RoPE)",
                 self.head_dim
@@ -453,7 +458,10 @@ impl SpatialVlaConfig {
                 )));
             }
             if self.ego3d_patch_reso == 0
-                || self.vision_config.patch_size % self.ego3d_patch_reso != 0
+                || !self
+                    .vision_config
+                    .patch_size
+                    .is_multiple_of(self.ego3d_patch_reso)
             {
                 return Err(ModelError::Config(format!(
                     "ego3d_patch_reso {} must divide vision_config.patch_size {}",

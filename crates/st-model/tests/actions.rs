@@ -3,6 +3,7 @@
 
 #![allow(
     clippy::unwrap_used,
+    clippy::needless_range_loop,
     reason = "integration-test helpers panic on failure"
 )]
 
@@ -44,12 +45,10 @@ fn encode_decode_and_normalisation_match_numpy() {
         .enumerate()
     {
         assert_eq!(d.1, 0);
-        for k in 0..7 {
+        for (k, (got, want)) in d.0.iter().zip(w.iter()).enumerate() {
             assert!(
-                (d.0[k] - w[k]).abs() <= 1e-12,
-                "decode {i}[{k}]: {} vs {}",
-                d.0[k],
-                w[k]
+                (got - want).abs() <= 1e-12,
+                "decode {i}[{k}]: {got} vs {want}"
             );
         }
     }

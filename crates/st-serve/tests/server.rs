@@ -1,7 +1,10 @@
 //! The server against real websocket clients on loopback: protocol, per-connection state,
 //! robustness. Every loop is bounded in count and time.
 
-#![allow(clippy::unwrap_used, reason = "test code: a failed unwrap is a failed test")]
+#![allow(
+    clippy::unwrap_used,
+    reason = "test code: a failed unwrap is a failed test"
+)]
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};

@@ -181,7 +181,11 @@ pub fn draw_traces_into_depth(
     };
     for (ti, trace) in traces.iter().enumerate() {
         let segments = trace.points.len().saturating_sub(1);
-        if trace.points.len() >= 2 && trace.first_frame + segments >= history.len() {
+        // Only variant A reads the depth map of each segment's own frame.
+        if cfg.variant == DepthVariant::A
+            && trace.points.len() >= 2
+            && trace.first_frame + segments >= history.len()
+        {
             return Err(TraceError::Invalid(format!(
                 "trace {ti}: positions span frames {}..={}, but the depth history has {} maps",
                 trace.first_frame,

@@ -270,7 +270,7 @@ impl DecoderLayer {
                 mode,
                 vb.pp("post_feedforward_layernorm"),
             )?,
-            sliding: idx % 2 == 0,
+            sliding: idx.is_multiple_of(2),
         })
     }
 

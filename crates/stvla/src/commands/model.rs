@@ -1,10 +1,360 @@
-//! `stvla model`.
+//! `stvla model`: inspect, create, run and act with ST-VLA / SpatialVLA / PaliGemma checkpoints.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use anyhow::{bail, Context};
+use st_model::candle_core::{DType, Device};
+use st_model::checkpoint::{read_tensors, write_tensors};
+use st_model::config::ModelKind;
+use st_model::prompt::InputMode;
+use st_model::{Checkpoint, LoadOptions, SpatialVlaConfig};
 
 /// Arguments of `stvla model`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(clap::Subcommand, Debug)]
+enum Command {
+    /// Print the config, parameter counts, dtypes and which weights are present.
+    Info {
+        /// Checkpoint directory.
+        dir: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write a random checkpoint in the HF layout.
+    Init {
+        /// Preset: tiny or spatialvla_4b.
+        #[arg(long, default_value = "tiny")]
+        preset: String,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed of the random weights.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// A processor_config.json whose grids, intrinsics and statistics to copy (default:
+        /// uniform placeholder grids).
+        #[arg(long)]
+        processor: Option<PathBuf>,
+    },
+    /// Run a forward pass on a safetensors file of inputs; write logits and image features.
+    Forward {
+        /// Checkpoint directory.
+        dir: PathBuf,
+        /// Inputs: pixel_values [B,3,S,S] in [0,1], input_ids int64 [B,T], optional depth
+        /// [B,S,S] metres, intrinsics [B,3,3], attention_mask [B,T], prefix_len.
+        #[arg(long)]
+        inputs: PathBuf,
+        /// Output safetensors: logits [B,T,V], image_features [B,N,D] (and siglip/ego3d).
+        #[arg(long)]
+        out: PathBuf,
+        /// Weight dtype: f32, bf16 or f16.
+        #[arg(long, default_value = "f32")]
+        dtype: String,
+    },
+    /// Predict and print the 4x7 action chunk for one observation.
+    Act {
+        /// Checkpoint directory.
+        dir: PathBuf,
+        /// RGB image (PNG/JPEG).
+        #[arg(long)]
+        image: PathBuf,
+        /// Depth PNG, 16-bit millimetres (raw or traced).
+        #[arg(long)]
+        depth: PathBuf,
+        /// The instruction.
+        #[arg(long)]
+        instruction: String,
+        /// TraceVLA-style: the image with traces drawn, given beside the original.
+        #[arg(long)]
+        traced_image: Option<PathBuf>,
+        /// Separator id between the two images in TraceVLA mode.
+        #[arg(long, default_value_t = 108)]
+        separator: u32,
+        /// Dataset statistics key for un-normalisation (default: the only one, or bridge_orig/1.0.0).
+        #[arg(long)]
+        unnorm_key: Option<String>,
+        /// Intrinsics key of processor_config (default: unnorm key, then `default`).
+        #[arg(long)]
+        intrinsics_key: Option<String>,
+        /// Instruction token ids (comma-separated, including the trailing "\n" id) when the
+        /// checkpoint has no tokenizer.json.
+        #[arg(long)]
+        text_ids: Option<String>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
 
 /// Runs `stvla model`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`stvla model` is not built yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.command {
+        Command::Info { dir, json } => info(&dir, json),
+        Command::Init {
+            preset,
+            out,
+            seed,
+            processor,
+        } => {
+            let cfg = SpatialVlaConfig::preset(&preset)?;
+            let proc = match processor {
+                Some(p) => Some(st_model::processor::ProcessorConfig::from_file(&p)?),
+                None => None,
+            };
+            st_model::init::write_random_checkpoint(&out, &cfg, seed, proc.as_ref())?;
+            println!(
+                "wrote random {preset} checkpoint (seed {seed}) to {}",
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Forward {
+            dir,
+            inputs,
+            out,
+            dtype,
+        } => forward(&dir, &inputs, &out, &dtype),
+        Command::Act {
+            dir,
+            image,
+            depth,
+            instruction,
+            traced_image,
+            separator,
+            unnorm_key,
+            intrinsics_key,
+            text_ids,
+            json,
+        } => {
+            let ckpt = Checkpoint::open(&dir)?;
+            let Some(processor) = ckpt.processor.clone() else {
+                bail!(
+                    "{}: no processor_config.json (needed for the action grids)",
+                    dir.display()
+                );
+            };
+            let unnorm_key = match unnorm_key {
+                Some(k) => k,
+                None if processor.statistics.len() == 1 => processor
+                    .statistics
+                    .keys()
+                    .next()
+                    .cloned()
+                    .unwrap_or_default(),
+                None => "bridge_orig/1.0.0".to_string(),
+            };
+            let text_ids = match text_ids {
+                Some(s) => s
+                    .split(',')
+                    .map(|x| x.trim().parse::<u32>())
+                    .collect::<Result<Vec<_>, _>>()
+                    .with_context(|| format!("--text-ids `{s}`: expected comma-separated ids"))?,
+                None => {
+                    let tok = ckpt.tokenizer()?;
+                    let text = format!("{}\n", instruction.to_lowercase());
+                    tok.encode(text.as_str(), false)
+                        .map_err(|e| anyhow::anyhow!("tokenizer: {e}"))?
+                        .get_ids()
+                        .to_vec()
+                }
+            };
+            let model = ckpt.load_model(&LoadOptions::default())?;
+            let rgb = st_core::io::load_rgb(&image)?;
+            let d = st_core::io::load_depth_mm(&depth)?;
+            let traced = match &traced_image {
+                Some(p) => Some(st_core::io::load_rgb(p)?),
+                None => None,
+            };
+            let req = st_model::act::ActRequest {
+                rgb: &rgb,
+                depth: &d,
+                traced_rgb: traced.as_ref(),
+                text_ids,
+                intrinsics_key: intrinsics_key.unwrap_or_else(|| unnorm_key.clone()),
+                unnorm_key,
+                mode: if traced.is_some() {
+                    InputMode::TraceVla { separator }
+                } else {
+                    InputMode::Single
+                },
+            };
+            let out = st_model::act::act(&model, &processor, &req)?;
+            if json {
+                let v = serde_json::json!({"token_ids": out.token_ids, "normalized": out.normalized,
+                    "actions": out.actions, "clipped_ids": out.clipped});
+                println!("{}", serde_json::to_string_pretty(&v)?);
+            } else {
+                println!("tokens: {:?}", out.token_ids);
+                if out.clipped > 0 {
+                    println!(
+                        "warning: {} generated ids were outside their slot and were clipped",
+                        out.clipped
+                    );
+                }
+                println!(
+                    "step        x         y         z      roll     pitch       yaw   gripper"
+                );
+                for (i, a) in out.actions.iter().enumerate() {
+                    let cells: Vec<String> = a.iter().map(|v| format!("{v:9.5}")).collect();
+                    println!("{i:4} {}", cells.join(" "));
+                }
+            }
+            Ok(())
+        }
+    }
+}
+
+fn info(dir: &std::path::Path, json: bool) -> anyhow::Result<()> {
+    let ckpt = Checkpoint::open(dir)?;
+    let s = ckpt.summary();
+    let cfg = &ckpt.config;
+    let present = |p: &str| s.by_prefix.contains_key(p);
+    let lm_head = ckpt.store.contains("language_model.lm_head.weight");
+    let weights: BTreeMap<&str, bool> = [
+        ("vision_tower", present("vision_tower")),
+        ("multi_modal_projector", present("multi_modal_projector")),
+        ("language_model", present("language_model")),
+        ("language_model.lm_head (untied)", lm_head),
+        (
+            "position_embedding_3d (Ego3D)",
+            present("position_embedding_3d"),
+        ),
+        ("spatial_embed_tokens", present("spatial_embed_tokens")),
+        (
+            "vision_zoe_model (ZoeDepth, not run)",
+            present("vision_zoe_model"),
+        ),
+    ]
+    .into_iter()
+    .collect();
+    let total: u64 = s.by_prefix.values().sum();
+    if json {
+        let v = serde_json::json!({"dir": dir, "model_type": cfg.model_type, "config": cfg,
+            "parameters": s.by_prefix, "total_parameters": total, "dtypes": s.by_dtype,
+            "tensors": s.tensors, "weights_present": weights,
+            "processor_config": ckpt.processor.is_some(), "tokenizer": ckpt.tokenizer_path.is_some()});
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    let (v, t) = (&cfg.vision_config, &cfg.text_config);
+    println!("checkpoint: {}", dir.display());
+    println!(
+        "model_type: {} ({})",
+        cfg.model_type,
+        match cfg.kind() {
+            ModelKind::SpatialVla => "SigLIP + Ego3D + projector + Gemma2, spatial action tokens",
+            ModelKind::PaliGemma => "SigLIP + projector + Gemma2, no Ego3D term",
+        }
+    );
+    println!(
+        "vision: SigLIP {}px patch {} -> {} tokens, hidden {}, {} layers, {} heads, mlp {}",
+        v.image_size,
+        v.patch_size,
+        v.num_patches(),
+        v.hidden_size,
+        v.num_hidden_layers,
+        v.num_attention_heads,
+        v.intermediate_size
+    );
+    println!(
+        "text: Gemma2 hidden {}, {} layers, {} heads x {} (kv {}), mlp {}, vocab {}, softcaps {:?}/{:?}, tied head {}",
+        t.hidden_size,
+        t.num_hidden_layers,
+        t.num_attention_heads,
+        t.head_dim,
+        t.num_key_value_heads,
+        t.intermediate_size,
+        t.vocab_size,
+        t.attn_logit_softcapping,
+        t.final_logit_softcapping,
+        t.tie_word_embeddings
+    );
+    println!(
+        "tokens: <image> {}, bos {}, eos {}, actions [{}, {}) spatial_token {}",
+        cfg.image_token_index,
+        cfg.bos_token_id,
+        cfg.eos_token_id,
+        cfg.action_token_begin_idx,
+        cfg.action_token_begin_idx as usize + cfg.spatial_token_num,
+        cfg.use_spatial_token
+    );
+    println!("files: {}", ckpt.store.files.len());
+    println!("tensors: {} ({:?})", s.tensors, s.by_dtype);
+    println!("parameters: {total}");
+    for (p, n) in &s.by_prefix {
+        println!("  {p:<24} {n:>14}");
+    }
+    println!("weights present:");
+    for (w, p) in &weights {
+        println!("  {w:<40} {}", if *p { "yes" } else { "no" });
+    }
+    println!(
+        "processor_config.json: {}, tokenizer.json: {}",
+        if ckpt.processor.is_some() {
+            "yes"
+        } else {
+            "no"
+        },
+        if ckpt.tokenizer_path.is_some() {
+            "yes"
+        } else {
+            "no"
+        }
+    );
+    Ok(())
+}
+
+fn forward(
+    dir: &std::path::Path,
+    inputs: &std::path::Path,
+    out: &std::path::Path,
+    dtype: &str,
+) -> anyhow::Result<()> {
+    let dtype = match dtype {
+        "f32" => DType::F32,
+        "bf16" => DType::BF16,
+        "f16" => DType::F16,
+        other => bail!("--dtype `{other}`: expected f32, bf16 or f16"),
+    };
+    let ckpt = Checkpoint::open(dir)?;
+    let dev = Device::Cpu;
+    let tensors = read_tensors(inputs, &dev)?;
+    let mi = st_model::inputs::inputs_from_tensors(&tensors, &ckpt.config)
+        .with_context(|| format!("inputs {}", inputs.display()))?;
+    let model = ckpt.load_model(&LoadOptions {
+        dtype,
+        ..LoadOptions::default()
+    })?;
+    let f = model.forward(&mi)?;
+    let mut o = BTreeMap::new();
+    o.insert("logits".to_string(), f.logits.to_dtype(DType::F32)?);
+    o.insert(
+        "image_features".to_string(),
+        f.image.image_features.to_dtype(DType::F32)?,
+    );
+    o.insert(
+        "siglip_last_hidden_state".to_string(),
+        f.image.siglip.to_dtype(DType::F32)?,
+    );
+    o.insert(
+        "projector_out".to_string(),
+        f.image.projector_out.to_dtype(DType::F32)?,
+    );
+    if let Some(e) = &f.image.ego3d {
+        o.insert("ego3d_pos_embed".to_string(), e.to_dtype(DType::F32)?);
+    }
+    if let Some(x) = &f.image.ego3d_xyz {
+        o.insert("ego3d_xyz".to_string(), x.to_dtype(DType::F32)?);
+    }
+    write_tensors(out, &o)?;
+    let dims = f.logits.dims().to_vec();
+    println!("wrote {} (logits {dims:?})", out.display());
+    Ok(())
 }

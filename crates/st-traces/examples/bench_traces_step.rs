@@ -3,7 +3,7 @@
 //! streaming and window modes.
 //!
 //! ```sh
-//! cargo run --release -p st-traces --example bench_step -- [ROUNDS] [STEPS] [WINDOW_STEPS]
+//! cargo run --release -p st-traces --example bench_traces_step -- [ROUNDS] [STEPS] [WINDOW_STEPS]
 //! ```
 //!
 //! The video is played forwards and backwards (continuous motion) so the buffer is full for

@@ -1,7 +1,7 @@
 //! Benchmark: CPU time of one control step (100 physics substeps + a 640x480 RGB-D-seg render),
 //! and of its parts, minimum over N runs, on the real assets when they exist.
 //!
-//! `cargo run --release -p st-sim --example bench_step -- [N]`
+//! `cargo run --release -p st-sim --example bench_sim_step -- [N]`
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
 use std::time::Instant;

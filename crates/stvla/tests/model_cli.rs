@@ -1,0 +1,237 @@
+//! `stvla model info|init|forward|act` end to end on a random tiny checkpoint, and on the
+//! upstream SpatialVLA checkpoint in `shared/data/spatialvla_tiny`.
+
+#![allow(
+    clippy::unwrap_used,
+    reason = "integration-test helpers panic on failure"
+)]
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+
+use st_model::candle_core::{DType, Device, Tensor};
+use st_model::checkpoint::{read_tensors, write_tensors};
+
+fn stvla(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_stvla"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+fn init(dir: &Path) {
+    let (ok, _, err) = stvla(&[
+        "model",
+        "init",
+        "--preset",
+        "tiny",
+        "--out",
+        p(dir),
+        "--seed",
+        "3",
+    ]);
+    assert!(ok, "{err}");
+}
+
+#[test]
+fn init_then_info_forward_act() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ck = tmp.path().join("ckpt");
+    init(&ck);
+    let (ok, out, err) = stvla(&["model", "info", p(&ck)]);
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("spatial_embed_tokens") && out.contains("parameters:"),
+        "{out}"
+    );
+    assert!(
+        out.contains("vision_zoe_model (ZoeDepth, not run)     no"),
+        "{out}"
+    );
+
+    // forward: 16 image tokens + bos + 3 text ids.
+    let dev = Device::Cpu;
+    let mut ids = vec![299i64; 16];
+    ids.extend([2, 17, 42, 108]);
+    let mut m = BTreeMap::new();
+    m.insert(
+        "input_ids".to_string(),
+        Tensor::from_vec(ids, (1, 20), &dev).unwrap(),
+    );
+    m.insert(
+        "pixel_values".to_string(),
+        Tensor::rand(0f32, 1.0, (1, 3, 56, 56), &dev).unwrap(),
+    );
+    m.insert(
+        "depth".to_string(),
+        (Tensor::ones((1, 56, 56), DType::F32, &dev).unwrap() * 1.5).unwrap(),
+    );
+    let k = [[54.56f32, 0.0, 27.96], [0.0, 72.75, 27.95], [0.0, 0.0, 1.0]];
+    m.insert(
+        "intrinsics".to_string(),
+        Tensor::from_vec(
+            k.iter().flatten().copied().collect::<Vec<_>>(),
+            (1, 3, 3),
+            &dev,
+        )
+        .unwrap(),
+    );
+    let inp = tmp.path().join("in.safetensors");
+    write_tensors(&inp, &m).unwrap();
+    let outp = tmp.path().join("out.safetensors");
+    let (ok, _, err) = stvla(&[
+        "model",
+        "forward",
+        p(&ck),
+        "--inputs",
+        p(&inp),
+        "--out",
+        p(&outp),
+    ]);
+    assert!(ok, "{err}");
+    let o = read_tensors(&outp, &dev).unwrap();
+    assert_eq!(o["logits"].dims(), &[1, 20, 8494]);
+    assert_eq!(o["image_features"].dims(), &[1, 16, 64]);
+
+    // Missing depth for a SpatialVLA checkpoint: a clear error naming the input.
+    m.remove("depth");
+    write_tensors(&inp, &m).unwrap();
+    let (ok, _, err) = stvla(&[
+        "model",
+        "forward",
+        p(&ck),
+        "--inputs",
+        p(&inp),
+        "--out",
+        p(&outp),
+    ]);
+    assert!(!ok);
+    assert!(err.contains("input `depth`"), "{err}");
+
+    // act on a PNG pair.
+    let mut rgb = st_core::Rgb8Image::new(64, 48);
+    rgb.set_pixel(3, 4, [200, 10, 10]);
+    let depth = st_core::DepthMap::filled(64, 48, 1.2);
+    let ip = tmp.path().join("rgb.png");
+    let dp = tmp.path().join("depth.png");
+    st_core::io::save_rgb_png(&ip, &rgb).unwrap();
+    st_core::io::save_depth_mm(&dp, &depth).unwrap();
+    let args = [
+        "model",
+        "act",
+        p(&ck),
+        "--image",
+        p(&ip),
+        "--depth",
+        p(&dp),
+        "--instruction",
+        "put the spoon on the towel",
+        "--text-ids",
+        "17,42,108",
+        "--json",
+    ];
+    let (ok, out, err) = stvla(&args);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["token_ids"].as_array().unwrap().len(), 12);
+    assert_eq!(v["actions"].as_array().unwrap().len(), 4);
+    assert_eq!(v["actions"][0].as_array().unwrap().len(), 7);
+    let (ok2, out2, _) = stvla(&args);
+    assert!(ok2);
+    assert_eq!(out, out2, "deterministic");
+    // Without a tokenizer.json and without --text-ids: a clear error.
+    let (ok, _, err) = stvla(&[
+        "model",
+        "act",
+        p(&ck),
+        "--image",
+        p(&ip),
+        "--depth",
+        p(&dp),
+        "--instruction",
+        "x",
+    ]);
+    assert!(!ok && err.contains("tokenizer.json"), "{err}");
+}
+
+#[test]
+fn forward_on_upstream_checkpoint_matches_reference() {
+    let Some(dir) = st_core::shared::shared_data("spatialvla_tiny") else {
+        return;
+    };
+    let dev = Device::Cpu;
+    let inp = read_tensors(&dir.join("inputs.safetensors"), &dev).unwrap();
+    let mut m = BTreeMap::new();
+    for (from, to) in [
+        ("input_ids", "input_ids"),
+        ("pixel_values", "pixel_values"),
+        ("given_depth", "depth"),
+        ("intrinsic", "intrinsics"),
+        ("attention_mask", "attention_mask"),
+    ] {
+        m.insert(to.to_string(), inp[from].clone());
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let ip = tmp.path().join("in.safetensors");
+    let op = tmp.path().join("out.safetensors");
+    write_tensors(&ip, &m).unwrap();
+    let (ok, _, err) = stvla(&[
+        "model",
+        "forward",
+        p(&dir.join("ckpt")),
+        "--inputs",
+        p(&ip),
+        "--out",
+        p(&op),
+    ]);
+    assert!(ok, "{err}");
+    let o = read_tensors(&op, &dev).unwrap();
+    let want = read_tensors(&dir.join("outputs.safetensors"), &dev).unwrap();
+    for (ours, theirs) in [
+        ("logits", "logits_given_depth"),
+        ("image_features", "image_features_given"),
+        ("siglip_last_hidden_state", "siglip_last_hidden_state"),
+        ("ego3d_pos_embed", "ego3d_pos_embed_given"),
+    ] {
+        let d = (&o[ours] - &want[theirs])
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(d <= 1e-4, "{ours}: {d}");
+    }
+    let (ok, out, err) = stvla(&["model", "info", p(&dir.join("ckpt"))]);
+    assert!(ok, "{err}");
+    assert!(out.contains("2242503"), "{out}");
+}
+
+#[test]
+fn bad_checkpoint_reports_tensor() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ck = tmp.path().join("ckpt");
+    init(&ck);
+    let f = ck.join("model.safetensors");
+    let bytes = std::fs::read(&f).unwrap();
+    std::fs::write(&f, &bytes[..bytes.len() / 2]).unwrap();
+    let (ok, _, err) = stvla(&["model", "info", p(&ck)]);
+    assert!(!ok);
+    assert!(
+        err.starts_with("stvla: ") && err.contains("model.safetensors"),
+        "{err}"
+    );
+}

@@ -1,0 +1,145 @@
+//! `stvla serve` as a user runs it: the binary on a free loopback port, driven by our Rust client
+//! and, where Python with `openpi-client` and `./python` is installed, by the real openpi client
+//! and the SimplerEnv adapter (`STVLA_PYTHON` names the interpreter; `STVLA_REQUIRE_PYTHON=1`, as
+//! CI sets, makes a missing one a failure instead of a skip).
+
+#![allow(
+    clippy::unwrap_used,
+    reason = "test code: a failed unwrap is a failed test"
+)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+use st_core::Rgb8Image;
+use st_policy::{Policy, PolicyObservation};
+use st_serve::RemotePolicy;
+
+struct Server {
+    child: Child,
+    port: u16,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn start_replay_server(dir: &Path, steps: usize) -> Server {
+    let actions: Vec<[f32; 7]> = (0..steps)
+        .map(|i| [i as f32, 0.0, 0.0, 0.1, -0.1, 0.2, 1.0])
+        .collect();
+    let path = dir.join("actions.json");
+    std::fs::write(&path, serde_json::json!({ "actions": actions }).to_string()).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_stvla"))
+        .args(["serve", "--policy", "replay", "--port", "0", "--actions"])
+        .arg(&path)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    // "listening on ws://127.0.0.1:PORT (health: ...)"
+    let port = line
+        .split("ws://")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|a| a.rsplit(':').next())
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("no address in {line:?}"));
+    Server { child, port }
+}
+
+#[test]
+fn rust_client_drives_a_whole_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = start_replay_server(dir.path(), 30);
+    let mut p = RemotePolicy::connect(&format!("ws://127.0.0.1:{}", server.port)).unwrap();
+    let obs = PolicyObservation::new(Rgb8Image::new(640, 480), "put carrot on plate");
+    for i in 0..30 {
+        assert_eq!(p.infer(&obs).unwrap().actions[0][0], i as f32);
+    }
+}
+
+#[test]
+fn bad_arguments_fail_clearly() {
+    let out = Command::new(env!("CARGO_BIN_EXE_stvla"))
+        .args([
+            "serve",
+            "--policy",
+            "replay",
+            "--actions",
+            "/nonexistent/a.json",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/nonexistent/a.json"), "{err}");
+}
+
+fn python() -> Option<PathBuf> {
+    let py = PathBuf::from(std::env::var("STVLA_PYTHON").unwrap_or_else(|_| "python3".into()));
+    let ok = Command::new(&py)
+        .args(["-c", "import openpi_client, stvla_client, pytest"])
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if ok {
+        return Some(py);
+    }
+    let required = std::env::var("STVLA_REQUIRE_PYTHON").is_ok_and(|v| v == "1");
+    assert!(
+        !required,
+        "STVLA_REQUIRE_PYTHON=1 but {} cannot import openpi_client, stvla_client and pytest",
+        py.display()
+    );
+    eprintln!(
+        "skipping: {} lacks openpi-client / ./python / pytest (pip install openpi-client pytest ./python)",
+        py.display()
+    );
+    None
+}
+
+fn python_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../python")
+}
+
+#[test]
+fn openpi_client_and_simpler_adapter_drive_the_server() {
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let server = start_replay_server(dir.path(), 40);
+    let out = Command::new(&py)
+        .arg(python_dir().join("tests/drive_server.py"))
+        .args(["127.0.0.1", &server.port.to_string(), "12"])
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success() && text.contains("ok"), "{text}");
+}
+
+#[test]
+fn python_unit_tests_pass() {
+    let Some(py) = python() else { return };
+    let out = Command::new(&py)
+        .args(["-m", "pytest", "-q", "-p", "no:cacheprovider"])
+        .arg(python_dir().join("tests"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+}
