@@ -7,25 +7,13 @@
     reason = "integration-test helpers panic on failure"
 )]
 
+mod common;
+
 use std::path::Path;
 
 use st_model::candle_core::{DType, Device, Tensor};
 use st_model::checkpoint::read_tensors;
 use st_model::{Checkpoint, LoadOptions, ModelInputs};
-
-fn max_abs(a: &Tensor, b: &Tensor) -> f32 {
-    assert_eq!(a.dims(), b.dims(), "shape");
-    (a.to_dtype(DType::F32).unwrap() - b.to_dtype(DType::F32).unwrap())
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
-}
 
 fn inputs(dir: &Path) -> (ModelInputs, std::collections::HashMap<String, Tensor>) {
     let dev = Device::Cpu;
@@ -60,7 +48,7 @@ fn upstream_tiny_forward_matches() {
         ("logits_given_depth", f.logits.clone()),
     ];
     for (name, ours) in checks {
-        let d = max_abs(&ours, &out[name]);
+        let d = common::max_abs(&ours, &out[name]);
         eprintln!("{name}: max abs diff {d:e}");
         assert!(d <= 1e-4, "{name}: max abs diff {d}");
     }
@@ -83,7 +71,7 @@ fn upstream_tiny_greedy_tokens_match() {
         .to_vec1()
         .unwrap();
     assert_eq!(ids[0], want);
-    let d = max_abs(&steps, &out["generate_step_logits_given_depth"]);
+    let d = common::max_abs(&steps, &out["generate_step_logits_given_depth"]);
     eprintln!("generate_step_logits: max abs diff {d:e}");
     assert!(d <= 1e-4, "step logits max abs diff {d}");
 }
