@@ -152,7 +152,8 @@ fn write_json(path: &Path, v: &serde_json::Value) -> Result<()> {
     Ok(())
 }
 
-/// Writes a random checkpoint of `cfg` into `dir` (created if needed). `processor` supplies the
+/// Writes a random checkpoint of `cfg` into `dir` (created if needed), with a byte-level
+/// `tokenizer.json` when the config leaves room for one ([`crate::byte_tokenizer`]). `processor` supplies the
 /// grids/statistics (e.g. a shipped `processor_config.json`); `None` writes uniform grids and a
 /// `default` statistic of q01 = -1, q99 = 1.
 pub fn write_random_checkpoint(
@@ -202,6 +203,9 @@ pub fn write_random_checkpoint(
         }),
     };
     write_json(&dir.join("processor_config.json"), &proc_json)?;
+    if crate::byte_tokenizer::byte_tokenizer_json(cfg).is_ok() {
+        crate::byte_tokenizer::write_byte_tokenizer(dir, cfg)?;
+    }
     write_json(
         &dir.join("generation_config.json"),
         &serde_json::json!({"bos_token_id": cfg.bos_token_id, "eos_token_id": cfg.eos_token_id,

@@ -13,6 +13,7 @@
 
 pub mod act;
 pub mod action_tokenizer;
+pub mod byte_tokenizer;
 pub mod checkpoint;
 pub mod config;
 pub mod ensemble;

@@ -18,7 +18,11 @@
 pub mod error;
 pub mod policy;
 pub mod replay;
+pub mod scripted;
+pub mod stvla;
 
 pub use error::PolicyError;
 pub use policy::{ActionChunk, Policy, PolicyFactory, PolicyMetadata, PolicyObservation};
 pub use replay::ReplayPolicy;
+pub use scripted::ScriptedPolicy;
+pub use stvla::{StVlaConfig, StVlaModel, StVlaPolicy, TraceInput};

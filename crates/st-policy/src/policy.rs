@@ -16,6 +16,9 @@ pub struct PolicyObservation {
     pub intrinsics: Option<Intrinsics>,
     /// Proprioceptive state, when the caller sends it.
     pub state: Option<Vec<f32>>,
+    /// The simulator's expert state ([`st_sim::expert::ExpertState::to_vec`]), sent by our
+    /// simulator for the scripted policy; other policies ignore it.
+    pub privileged: Option<Vec<f64>>,
     /// The instruction.
     pub prompt: String,
 }
@@ -29,6 +32,7 @@ impl PolicyObservation {
             depth: None,
             intrinsics: None,
             state: None,
+            privileged: None,
             prompt: prompt.to_owned(),
         }
     }

@@ -7,12 +7,16 @@
 //! - `observation/depth`: float32/float64 `[H, W]` metres, aligned with the image (optional);
 //! - `observation/intrinsics`: `[3, 3]` K or `[4]` `(fx, fy, cx, cy)` of the image (optional);
 //! - `observation/state`: float vector (optional);
+//! - `observation/privileged`: float64 `[28]`, our simulator's expert state, read only by the
+//!   scripted policy (optional);
 //! - `prompt`: the instruction string (required);
 //! - `reset`: bool, `true` starts a new episode before this observation is used (optional).
 //!
 //! The reply: `actions` float32 `[horizon, 7]`, `server_timing: {infer_ms, prev_total_ms}`.
 
-use rmpv::Value;
+use std::borrow::Cow;
+
+use rmpv::{Value, ValueRef};
 use st_core::{DepthMap, Intrinsics, Rgb8Image};
 use st_policy::{ActionChunk, PolicyMetadata, PolicyObservation};
 
@@ -22,25 +26,53 @@ fn perr(msg: impl Into<String>) -> ServeError {
     ServeError::Protocol(msg.into())
 }
 
-/// A numpy array as it travels: dtype string, shape and raw little-endian bytes.
+/// A numpy array as it travels: dtype string, shape and raw little-endian bytes (borrowed from
+/// the frame when decoded, so a 640x480 image is copied once, into its [`Rgb8Image`]).
 #[derive(Clone, Debug, PartialEq)]
-pub struct NdArray {
+pub struct NdArray<'a> {
     /// numpy dtype string (`"|u1"`, `"<f4"`, ...).
     pub dtype: String,
     /// Shape.
     pub shape: Vec<usize>,
     /// Raw bytes, C order.
-    pub data: Vec<u8>,
+    pub data: Cow<'a, [u8]>,
 }
 
-impl NdArray {
+impl NdArray<'_> {
     /// A float32 array.
     #[must_use]
     pub fn from_f32(shape: Vec<usize>, values: &[f32]) -> Self {
         Self {
             dtype: "<f4".into(),
             shape,
-            data: values.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            data: Cow::Owned(values.iter().flat_map(|v| v.to_le_bytes()).collect()),
+        }
+    }
+
+    /// A float64 array.
+    #[must_use]
+    pub fn from_f64(shape: Vec<usize>, values: &[f64]) -> Self {
+        Self {
+            dtype: "<f8".into(),
+            shape,
+            data: Cow::Owned(values.iter().flat_map(|v| v.to_le_bytes()).collect()),
+        }
+    }
+
+    /// The values of a float64 array (float32 is widened); other dtypes are an error.
+    pub fn to_f64(&self, name: &str) -> Result<Vec<f64>> {
+        match self.dtype.as_str() {
+            "<f8" if self.data.len() == self.numel() * 8 => Ok(self
+                .data
+                .chunks_exact(8)
+                .map(|b| f64::from_le_bytes(arr8(b)))
+                .collect()),
+            "<f4" => Ok(self.to_f32(name)?.into_iter().map(f64::from).collect()),
+            d => Err(perr(format!(
+                "{name}: expected float64 with {} values, got dtype {d} with {} bytes",
+                self.numel(),
+                self.data.len()
+            ))),
         }
     }
 
@@ -50,7 +82,7 @@ impl NdArray {
         Self {
             dtype: "|u1".into(),
             shape,
-            data,
+            data: Cow::Owned(data),
         }
     }
 
@@ -113,7 +145,7 @@ impl NdArray {
     fn to_value(&self) -> Value {
         Value::Map(vec![
             (bin("__ndarray__"), Value::Boolean(true)),
-            (bin("data"), Value::Binary(self.data.clone())),
+            (bin("data"), Value::Binary(self.data.to_vec())),
             (bin("dtype"), Value::String(self.dtype.clone().into())),
             (
                 bin("shape"),
@@ -122,8 +154,15 @@ impl NdArray {
         ])
     }
 
-    fn from_value(v: &Value, name: &str) -> Result<Self> {
-        let Value::Map(entries) = v else {
+    /// Writes the array as numpy's msgpack map, the data copied once into `out`.
+    fn write(&self, out: &mut Vec<u8>) {
+        write_ndarray(out, &self.dtype, &self.shape, &self.data);
+    }
+}
+
+impl<'a> NdArray<'a> {
+    fn from_value(v: &ValueRef<'a>, name: &str) -> Result<Self> {
+        let ValueRef::Map(entries) = v else {
             return Err(perr(format!("{name}: expected a numpy array, got {v}")));
         };
         if lookup(entries, "__ndarray__").is_none() {
@@ -132,16 +171,16 @@ impl NdArray {
             )));
         }
         let data = match lookup(entries, "data") {
-            Some(Value::Binary(b)) => b.clone(),
+            Some(ValueRef::Binary(b)) => Cow::Borrowed(*b),
             _ => return Err(perr(format!("{name}: array without binary `data`"))),
         };
         let dtype = match lookup(entries, "dtype") {
-            Some(Value::String(s)) => s.as_str().unwrap_or_default().to_owned(),
-            Some(Value::Binary(b)) => String::from_utf8_lossy(b).into_owned(),
+            Some(ValueRef::String(s)) => s.as_str().unwrap_or_default().to_owned(),
+            Some(ValueRef::Binary(b)) => String::from_utf8_lossy(b).into_owned(),
             _ => return Err(perr(format!("{name}: array without `dtype`"))),
         };
         let shape = match lookup(entries, "shape") {
-            Some(Value::Array(dims)) => dims
+            Some(ValueRef::Array(dims)) => dims
                 .iter()
                 .map(|d| {
                     d.as_u64()
@@ -152,6 +191,26 @@ impl NdArray {
             _ => return Err(perr(format!("{name}: array without `shape`"))),
         };
         Ok(Self { dtype, shape, data })
+    }
+}
+
+// Writing into a Vec cannot fail, so the results of the `rmp` writers below are ignored.
+fn write_key(out: &mut Vec<u8>, key: &str) {
+    let _ = rmp::encode::write_str(out, key);
+}
+
+fn write_ndarray(out: &mut Vec<u8>, dtype: &str, shape: &[usize], data: &[u8]) {
+    let _ = rmp::encode::write_map_len(out, 4);
+    let _ = rmp::encode::write_bin(out, b"__ndarray__");
+    let _ = rmp::encode::write_bool(out, true);
+    let _ = rmp::encode::write_bin(out, b"data");
+    let _ = rmp::encode::write_bin(out, data);
+    let _ = rmp::encode::write_bin(out, b"dtype");
+    let _ = rmp::encode::write_str(out, dtype);
+    let _ = rmp::encode::write_bin(out, b"shape");
+    let _ = rmp::encode::write_array_len(out, shape.len() as u32);
+    for &d in shape {
+        let _ = rmp::encode::write_uint(out, d as u64);
     }
 }
 
@@ -178,11 +237,14 @@ fn bin(s: &str) -> Value {
 }
 
 /// A map entry by key, whether the key travels as msgpack str or bin.
-fn lookup<'a>(entries: &'a [(Value, Value)], key: &str) -> Option<&'a Value> {
+fn lookup<'v, 'a>(
+    entries: &'v [(ValueRef<'a>, ValueRef<'a>)],
+    key: &str,
+) -> Option<&'v ValueRef<'a>> {
     entries.iter().find_map(|(k, v)| {
         let hit = match k {
-            Value::String(s) => s.as_str() == Some(key),
-            Value::Binary(b) => b.as_slice() == key.as_bytes(),
+            ValueRef::String(s) => s.as_str() == Some(key),
+            ValueRef::Binary(b) => *b == key.as_bytes(),
             _ => false,
         };
         hit.then_some(v)
@@ -200,16 +262,16 @@ pub struct Request {
 
 /// Decodes one request frame.
 pub fn decode_request(bytes: &[u8]) -> Result<Request> {
-    let v = rmpv::decode::read_value(&mut &bytes[..])
+    let v = rmpv::decode::read_value_ref(&mut &bytes[..])
         .map_err(|e| perr(format!("request is not valid msgpack: {e}")))?;
-    let Value::Map(entries) = &v else {
+    let ValueRef::Map(entries) = &v else {
         return Err(perr("request must be a msgpack map of observation keys"));
     };
     let image_v = lookup(entries, "observation/image")
         .ok_or_else(|| perr("missing `observation/image` (uint8 [H, W, 3])"))?;
-    let image = decode_image(&NdArray::from_value(image_v, "observation/image")?)?;
+    let image = decode_image(NdArray::from_value(image_v, "observation/image")?)?;
     let prompt = match lookup(entries, "prompt") {
-        Some(Value::String(s)) => s
+        Some(ValueRef::String(s)) => s
             .as_str()
             .ok_or_else(|| perr("`prompt` is not valid UTF-8"))?
             .to_owned(),
@@ -234,9 +296,15 @@ pub fn decode_request(bytes: &[u8]) -> Result<Request> {
         Some(s) => Some(NdArray::from_value(s, "observation/state")?.to_f32("observation/state")?),
         None => None,
     };
+    let privileged = match lookup(entries, "observation/privileged") {
+        Some(s) => Some(
+            NdArray::from_value(s, "observation/privileged")?.to_f64("observation/privileged")?,
+        ),
+        None => None,
+    };
     let reset = match lookup(entries, "reset") {
-        Some(Value::Boolean(b)) => *b,
-        Some(Value::Nil) | None => false,
+        Some(ValueRef::Boolean(b)) => *b,
+        Some(ValueRef::Nil) | None => false,
         Some(other) => return Err(perr(format!("`reset` must be a bool, got {other}"))),
     };
     Ok(Request {
@@ -245,13 +313,14 @@ pub fn decode_request(bytes: &[u8]) -> Result<Request> {
             depth,
             intrinsics,
             state,
+            privileged,
             prompt,
         },
         reset,
     })
 }
 
-fn decode_image(a: &NdArray) -> Result<Rgb8Image> {
+fn decode_image(a: NdArray<'_>) -> Result<Rgb8Image> {
     if a.dtype != "|u1" {
         return Err(perr(format!(
             "observation/image: expected dtype uint8 (|u1), got {}",
@@ -259,7 +328,7 @@ fn decode_image(a: &NdArray) -> Result<Rgb8Image> {
         )));
     }
     match a.shape.as_slice() {
-        [h, w, 3] if *h > 0 && *w > 0 => Rgb8Image::from_raw(*w, *h, a.data.clone())
+        [h, w, 3] if *h > 0 && *w > 0 => Rgb8Image::from_raw(*w, *h, a.data.into_owned())
             .map_err(|e| perr(format!("observation/image: {e}"))),
         s => Err(perr(format!(
             "observation/image: expected shape [H, W, 3], got {s:?}"
@@ -267,7 +336,7 @@ fn decode_image(a: &NdArray) -> Result<Rgb8Image> {
     }
 }
 
-fn decode_depth(a: &NdArray, image: &Rgb8Image) -> Result<DepthMap> {
+fn decode_depth(a: &NdArray<'_>, image: &Rgb8Image) -> Result<DepthMap> {
     let [h, w] = a.shape.as_slice() else {
         return Err(perr(format!(
             "observation/depth: expected shape [H, W], got {:?}",
@@ -290,7 +359,7 @@ fn decode_depth(a: &NdArray, image: &Rgb8Image) -> Result<DepthMap> {
         .map_err(|e| perr(format!("observation/depth: {e}")))
 }
 
-fn decode_intrinsics(a: &NdArray) -> Result<Intrinsics> {
+fn decode_intrinsics(a: &NdArray<'_>) -> Result<Intrinsics> {
     let v = a.to_f32("observation/intrinsics")?;
     match (a.shape.as_slice(), v.as_slice()) {
         ([3, 3], k) => Ok(Intrinsics::new(k[0], k[4], k[2], k[5])),
@@ -345,42 +414,52 @@ pub fn encode_metadata(meta: &PolicyMetadata) -> Vec<u8> {
 #[must_use]
 pub fn encode_request(obs: &PolicyObservation, reset: bool) -> Vec<u8> {
     let img = &obs.image;
-    let mut entries = vec![
-        (
-            Value::from("observation/image"),
-            NdArray::from_u8(vec![img.height, img.width, 3], img.data.clone()).to_value(),
-        ),
-        (Value::from("prompt"), Value::from(obs.prompt.as_str())),
-    ];
+    let mut arrays: Vec<(&str, NdArray<'_>)> = Vec::new();
     if let Some(d) = &obs.depth {
-        entries.push((
-            Value::from("observation/depth"),
-            NdArray::from_f32(vec![d.height, d.width], &d.data).to_value(),
+        arrays.push((
+            "observation/depth",
+            NdArray::from_f32(vec![d.height, d.width], &d.data),
         ));
     }
     if let Some(k) = &obs.intrinsics {
-        entries.push((
-            Value::from("observation/intrinsics"),
-            NdArray::from_f32(vec![4], &[k.fx, k.fy, k.cx, k.cy]).to_value(),
+        arrays.push((
+            "observation/intrinsics",
+            NdArray::from_f32(vec![4], &[k.fx, k.fy, k.cx, k.cy]),
         ));
     }
     if let Some(s) = &obs.state {
-        entries.push((
-            Value::from("observation/state"),
-            NdArray::from_f32(vec![s.len()], s).to_value(),
+        arrays.push(("observation/state", NdArray::from_f32(vec![s.len()], s)));
+    }
+    if let Some(p) = &obs.privileged {
+        arrays.push((
+            "observation/privileged",
+            NdArray::from_f64(vec![p.len()], p),
         ));
     }
-    if reset {
-        entries.push((Value::from("reset"), Value::Boolean(true)));
+    let depth_bytes = obs.depth.as_ref().map_or(0, |d| d.data.len() * 4);
+    let mut out = Vec::with_capacity(img.data.len() + depth_bytes + 512);
+    let entries = 2 + arrays.len() + usize::from(reset);
+    let _ = rmp::encode::write_map_len(&mut out, entries as u32);
+    write_key(&mut out, "observation/image");
+    write_ndarray(&mut out, "|u1", &[img.height, img.width, 3], &img.data);
+    write_key(&mut out, "prompt");
+    write_key(&mut out, &obs.prompt);
+    for (key, a) in &arrays {
+        write_key(&mut out, key);
+        a.write(&mut out);
     }
-    to_bytes(&Value::Map(entries))
+    if reset {
+        write_key(&mut out, "reset");
+        let _ = rmp::encode::write_bool(&mut out, true);
+    }
+    out
 }
 
 /// Decodes a reply (what a client receives) into its action chunk.
 pub fn decode_reply(bytes: &[u8]) -> Result<ActionChunk> {
-    let v = rmpv::decode::read_value(&mut &bytes[..])
+    let v = rmpv::decode::read_value_ref(&mut &bytes[..])
         .map_err(|e| perr(format!("reply is not valid msgpack: {e}")))?;
-    let Value::Map(entries) = &v else {
+    let ValueRef::Map(entries) = &v else {
         return Err(perr("reply must be a msgpack map"));
     };
     let a = NdArray::from_value(
@@ -456,6 +535,7 @@ mod tests {
         let mut o = PolicyObservation::new(Rgb8Image::new(4, 3), "put the spoon on the towel");
         o.depth = Some(DepthMap::filled(4, 3, 0.75));
         o.state = Some(vec![1.0, 2.0]);
+        o.privileged = Some(vec![0.1, -1e-300]);
         o.intrinsics = Some(Intrinsics::new(1.0, 2.0, 3.0, 4.0));
         o
     }
@@ -468,6 +548,7 @@ mod tests {
         assert_eq!(r.observation.image.width, 4);
         assert_eq!(r.observation.depth.unwrap().get(3, 2), 0.75);
         assert_eq!(r.observation.state.unwrap(), vec![1.0, 2.0]);
+        assert_eq!(r.observation.privileged.unwrap(), vec![0.1, -1e-300]);
         assert_eq!(r.observation.intrinsics.unwrap().cy, 4.0);
     }
 

@@ -6,8 +6,76 @@
 use st_core::Action;
 
 use crate::env::PrivilegedState;
-use crate::math::{Iso, V3};
+use crate::error::{Result, SimError};
+use crate::math::{from_pose7, pose7, Iso, V3};
 use crate::tasks::Task;
+
+/// Length of [`ExpertState::to_vec`]: four poses `[x, y, z, qw, qx, qy, qz]`.
+pub const EXPERT_STATE_LEN: usize = 28;
+
+/// What the scripted expert reads from the simulator: enough to plan and to act, and small
+/// enough to travel with an observation (`observation/privileged` of the policy protocol).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExpertState {
+    /// Robot base pose in the world.
+    pub base: Iso,
+    /// Controller target in the base frame.
+    pub tcp_target_base: Iso,
+    /// Source pose right after settling, world frame.
+    pub source_settled: Iso,
+    /// Target pose right after settling, world frame.
+    pub target_settled: Iso,
+}
+
+impl ExpertState {
+    /// The expert's view of the simulator's privileged state.
+    #[must_use]
+    pub fn from_privileged(s: &PrivilegedState) -> Self {
+        Self {
+            base: s.base,
+            tcp_target_base: s.tcp_target_base,
+            source_settled: s.source_settled,
+            target_settled: s.target_settled,
+        }
+    }
+
+    /// The flat vector: base, TCP target (base frame), settled source, settled target.
+    #[must_use]
+    pub fn to_vec(&self) -> Vec<f64> {
+        [
+            &self.base,
+            &self.tcp_target_base,
+            &self.source_settled,
+            &self.target_settled,
+        ]
+        .iter()
+        .flat_map(|p| pose7(p))
+        .collect()
+    }
+
+    /// Parses [`ExpertState::to_vec`]'s layout; the wrong length or a non-finite value is an error.
+    pub fn from_slice(v: &[f64]) -> Result<Self> {
+        if v.len() != EXPERT_STATE_LEN || v.iter().any(|x| !x.is_finite()) {
+            return Err(SimError::Invalid(format!(
+                "expert state must be {EXPERT_STATE_LEN} finite values (4 poses \
+                 [x,y,z,qw,qx,qy,qz]: base, tcp target in base, settled source, settled target), \
+                 got {} values",
+                v.len()
+            )));
+        }
+        let pose = |i: usize| {
+            let mut p = [0.0; 7];
+            p.copy_from_slice(&v[7 * i..7 * i + 7]);
+            from_pose7(&p)
+        };
+        Ok(Self {
+            base: pose(0),
+            tcp_target_base: pose(1),
+            source_settled: pose(2),
+            target_settled: pose(3),
+        })
+    }
+}
 
 /// One phase of the plan.
 #[derive(Clone, Debug)]
@@ -110,7 +178,7 @@ pub fn alignment_yaw(tcp_base: &Iso, obj_base: &Iso) -> f64 {
 impl Expert {
     /// Plans from the settled poses of the current episode.
     #[must_use]
-    pub fn new(s: &PrivilegedState, params: Params) -> Self {
+    pub fn new(s: &ExpertState, params: Params) -> Self {
         let inv = s.base.inverse();
         let src = inv * s.source_settled;
         let tgt = inv * s.target_settled;

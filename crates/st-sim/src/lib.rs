@@ -13,6 +13,7 @@
 //! # Ok::<(), st_sim::SimError>(())
 //! ```
 
+pub mod adapter;
 pub mod assets;
 pub mod camera;
 pub mod env;

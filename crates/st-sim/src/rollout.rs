@@ -10,7 +10,7 @@ use st_core::Action;
 
 use crate::env::{Env, Observation, PrivilegedState};
 use crate::error::{Result, SimError};
-use crate::expert::{Expert, Params};
+use crate::expert::{Expert, ExpertState, Params};
 use crate::math::{pose7, Iso};
 use crate::metrics::{EpisodeScore, StepFlags};
 use crate::tasks::Task;
@@ -87,43 +87,72 @@ fn record(
 /// A per-step callback: the step's observation and record.
 pub type OnStep<'a> = &'a mut dyn FnMut(&Observation, &StepRecord) -> Result<()>;
 
+/// A closed-loop controller: from the newest observation and the privileged state, the next
+/// actions to execute in order (at least one), and the phase name recorded with them.
+pub type Controller<'a> =
+    &'a mut dyn FnMut(&Observation, &PrivilegedState) -> Result<(Vec<Action>, &'static str)>;
+
+/// Runs episode `episode_id` for its whole horizon under `controller`, which is asked for new
+/// actions whenever the previous ones have been executed.
+pub fn run_closed_loop(
+    env: &mut Env,
+    task: Task,
+    episode_id: usize,
+    seed: u64,
+    controller: Controller<'_>,
+    mut on_step: Option<OnStep<'_>>,
+) -> Result<EpisodeRecord> {
+    let mut obs = env.reset(task, episode_id, seed)?;
+    if let Some(cb) = on_step.as_mut() {
+        let s = env.state()?;
+        let r = record(
+            0,
+            "initial",
+            &Action::default(),
+            &s,
+            StepFlags::default(),
+            false,
+        );
+        cb(&obs, &r)?;
+    }
+    let mut steps = Vec::with_capacity(task.max_steps());
+    while steps.len() < task.max_steps() {
+        let (actions, phase) = controller(&obs, &env.state()?)?;
+        if actions.is_empty() {
+            return Err(SimError::Invalid(format!(
+                "the controller returned no action at step {}",
+                steps.len() + 1
+            )));
+        }
+        for a in actions.iter().take(task.max_steps() - steps.len()) {
+            let (o, info) = env.step(a)?;
+            obs = o;
+            let r = record(info.t, phase, a, &env.state()?, info.flags, info.truncated);
+            if let Some(cb) = on_step.as_mut() {
+                cb(&obs, &r)?;
+            }
+            steps.push(r);
+        }
+    }
+    Ok(finish(task, episode_id, seed, steps))
+}
+
 /// Runs the scripted expert for the whole horizon of episode `episode_id`.
 pub fn run_expert(
     env: &mut Env,
     task: Task,
     episode_id: usize,
     seed: u64,
-    mut on_step: Option<OnStep<'_>>,
+    on_step: Option<OnStep<'_>>,
 ) -> Result<EpisodeRecord> {
-    let obs0 = env.reset(task, episode_id, seed)?;
-    if let Some(cb) = on_step.as_mut() {
-        let s = env.state()?;
-        cb(
-            &obs0,
-            &record(
-                0,
-                "initial",
-                &Action::default(),
-                &s,
-                StepFlags::default(),
-                false,
-            ),
-        )?;
-    }
-    let mut expert = Expert::new(&env.state()?, Params::for_task(task));
-    let mut steps = Vec::with_capacity(task.max_steps());
-    for _ in 0..task.max_steps() {
-        let target = env.state()?.tcp_target_base;
-        let a = expert.act(&target);
-        let phase = expert.phase_name();
-        let (obs, info) = env.step(&a)?;
-        let r = record(info.t, phase, &a, &env.state()?, info.flags, info.truncated);
-        if let Some(cb) = on_step.as_mut() {
-            cb(&obs, &r)?;
-        }
-        steps.push(r);
-    }
-    Ok(finish(task, episode_id, seed, steps))
+    let mut expert: Option<Expert> = None;
+    let mut controller = |_: &Observation, s: &PrivilegedState| {
+        let st = ExpertState::from_privileged(s);
+        let e = expert.get_or_insert_with(|| Expert::new(&st, Params::for_task(task)));
+        let a = e.act(&st.tcp_target_base);
+        Ok((vec![a], e.phase_name()))
+    };
+    run_closed_loop(env, task, episode_id, seed, &mut controller, on_step)
 }
 
 fn finish(task: Task, episode_id: usize, seed: u64, steps: Vec<StepRecord>) -> EpisodeRecord {

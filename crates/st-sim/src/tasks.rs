@@ -39,6 +39,13 @@ impl Task {
         })
     }
 
+    /// The task whose instruction is `text` (case and surrounding space ignored), if any.
+    #[must_use]
+    pub fn from_instruction(text: &str) -> Option<Self> {
+        let t = text.trim().trim_end_matches('.').to_lowercase();
+        Self::ALL.into_iter().find(|task| task.instruction() == t)
+    }
+
     /// Short alias.
     #[must_use]
     pub fn alias(self) -> &'static str {

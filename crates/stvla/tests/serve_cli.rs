@@ -34,9 +34,15 @@ fn start_replay_server(dir: &Path, steps: usize) -> Server {
         .collect();
     let path = dir.join("actions.json");
     std::fs::write(&path, serde_json::json!({ "actions": actions }).to_string()).unwrap();
+    start_server(&["--policy", "replay", "--actions", path.to_str().unwrap()])
+}
+
+/// Starts `stvla serve ARGS --port 0` and reads the port from its first line.
+fn start_server(args: &[&str]) -> Server {
     let mut child = Command::new(env!("CARGO_BIN_EXE_stvla"))
-        .args(["serve", "--policy", "replay", "--port", "0", "--actions"])
-        .arg(&path)
+        .arg("serve")
+        .args(args)
+        .args(["--port", "0"])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -116,9 +122,24 @@ fn openpi_client_and_simpler_adapter_drive_the_server() {
     let Some(py) = python() else { return };
     let dir = tempfile::tempdir().unwrap();
     let server = start_replay_server(dir.path(), 40);
-    let out = Command::new(&py)
-        .arg(python_dir().join("tests/drive_server.py"))
-        .args(["127.0.0.1", &server.port.to_string(), "12"])
+    run_python(&py, "drive_server.py", server.port, 12);
+}
+
+fn tiny_checkpoint(dir: &Path) -> PathBuf {
+    let ckpt = dir.join("tiny");
+    let st = Command::new(env!("CARGO_BIN_EXE_stvla"))
+        .args(["model", "init", "--preset", "tiny", "--seed", "3", "--out"])
+        .arg(&ckpt)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    ckpt
+}
+
+fn run_python(py: &Path, script: &str, port: u16, steps: usize) {
+    let out = Command::new(py)
+        .arg(python_dir().join("tests").join(script))
+        .args(["127.0.0.1", &port.to_string(), &steps.to_string()])
         .output()
         .unwrap();
     let text = format!(
@@ -127,6 +148,54 @@ fn openpi_client_and_simpler_adapter_drive_the_server() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(out.status.success() && text.contains("ok"), "{text}");
+}
+
+#[test]
+fn openpi_client_drives_an_stvla_checkpoint_for_whole_episodes() {
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = tiny_checkpoint(dir.path());
+    let server = start_server(&["--checkpoint", ckpt.to_str().unwrap(), "--buffer", "15"]);
+    // The carrot task's horizon.
+    run_python(&py, "drive_stvla.py", server.port, 60);
+}
+
+fn sim_run(policy: &str, out: &Path) -> serde_json::Value {
+    let st = Command::new(env!("CARGO_BIN_EXE_stvla"))
+        .args([
+            "sim",
+            "run",
+            "--task",
+            "carrot",
+            "--episode",
+            "2",
+            "--gif-width",
+            "0",
+        ])
+        .args(["--policy", policy, "--out"])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn sim_run_over_the_protocol_matches_the_in_process_scripted_policy() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = start_server(&["--policy", "scripted"]);
+    let local = sim_run("scripted", &dir.path().join("local"));
+    let remote = sim_run(
+        &format!("ws://127.0.0.1:{}", server.port),
+        &dir.path().join("remote"),
+    );
+    assert_eq!(local["steps"], remote["steps"]);
+    assert_eq!(local["score"], remote["score"]);
+    assert_eq!(local["steps"].as_array().unwrap().len(), 60);
 }
 
 #[test]

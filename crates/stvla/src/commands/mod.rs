@@ -2,6 +2,7 @@
 
 pub mod data;
 pub mod model;
+pub mod policy;
 pub mod serve;
 pub mod sim;
 pub mod trace;

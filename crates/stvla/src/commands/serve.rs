@@ -1,15 +1,18 @@
 //! `stvla serve`: an openpi-compatible websocket policy server.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 
-use anyhow::Context;
-use st_policy::{Policy, PolicyFactory, ReplayPolicy};
+use anyhow::bail;
 use st_serve::server::{run_until_ctrl_c, ServerConfig, DEFAULT_MAX_MESSAGE_BYTES};
 
-/// Which policy to serve.
+use super::policy::{PolicySource, StVlaArgs};
+
+/// Which built-in policy to serve.
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
 pub enum PolicyKind {
+    /// The simulator's scripted expert (needs `observation/privileged`, sent by `stvla sim run`
+    /// and `stvla eval`).
+    Scripted,
     /// Replays an action list (`--actions A.json`, `{"actions": [[7 floats], ...]}`).
     Replay,
 }
@@ -19,21 +22,30 @@ pub enum PolicyKind {
 #[command(
     after_help = "Protocol: openpi's websocket protocol. On connect the server sends a msgpack \
 metadata frame; each binary msgpack request carries `observation/image` (uint8 [H, W, 3]), `prompt` \
-(string), optionally `observation/depth` (float [H, W] metres), `observation/intrinsics` ([3, 3] or \
-[4]), `observation/state` (float vector) and `reset` (bool: start a new episode). The reply carries \
-`actions` (float32 [horizon, 7]) and `server_timing`. Errors come back as a text frame, then close \
-1011. Each connection has its own policy state and starts a new episode. GET /healthz answers 200."
+(string), optionally `observation/depth` (float [H, W] metres; the ST-VLA policy needs it), \
+`observation/intrinsics` ([3, 3] or [4]), `observation/state` (float vector), \
+`observation/privileged` (float64 [28], our simulator's expert state, for --policy scripted) and \
+`reset` (bool: start a new episode). The reply carries `actions` (float32 [horizon, 7], Bridge's \
+raw action space: dx, dy, dz, roll, pitch, yaw, gripper openness 0..1) and `server_timing`. Errors \
+come back as a text frame, then close 1011. Each connection has its own policy state and starts a \
+new episode. GET /healthz answers 200."
 )]
 pub struct Args {
-    /// The policy to serve.
+    /// A checkpoint directory to serve as the ST-VLA policy.
+    #[arg(long, conflicts_with = "policy")]
+    pub checkpoint: Option<PathBuf>,
+    /// A built-in policy to serve instead of a checkpoint.
     #[arg(long, value_enum)]
-    pub policy: PolicyKind,
+    pub policy: Option<PolicyKind>,
     /// Actions file for `--policy replay`.
     #[arg(long)]
     pub actions: Option<PathBuf>,
     /// Actions per reply for `--policy replay`.
     #[arg(long, default_value_t = 1)]
     pub horizon: usize,
+    /// ST-VLA settings.
+    #[command(flatten)]
+    pub stvla: StVlaArgs,
     /// Address to listen on.
     #[arg(long, default_value = "127.0.0.1")]
     pub host: String,
@@ -47,15 +59,21 @@ pub struct Args {
 
 /// Runs `stvla serve`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let factory: PolicyFactory = match args.policy {
-        PolicyKind::Replay => {
-            let path = args
-                .actions
-                .context("--policy replay needs --actions A.json")?;
-            let template = ReplayPolicy::from_json_file(&path, args.horizon)?;
-            Arc::new(move || Ok(Box::new(template.clone()) as Box<dyn Policy>))
+    let source = match (&args.checkpoint, args.policy) {
+        (Some(dir), _) => PolicySource::Checkpoint(dir.clone()),
+        (None, Some(PolicyKind::Scripted)) => PolicySource::Scripted,
+        (None, Some(PolicyKind::Replay)) => {
+            let Some(actions) = args.actions.clone() else {
+                bail!("--policy replay needs --actions A.json");
+            };
+            PolicySource::Replay {
+                actions,
+                horizon: args.horizon,
+            }
         }
+        (None, None) => bail!("name what to serve: --checkpoint DIR or --policy scripted|replay"),
     };
+    let factory = source.factory(&args.stvla)?;
     let cfg = ServerConfig {
         max_message_bytes: args.max_message_bytes,
         log: true,

@@ -6,6 +6,8 @@ use anyhow::Context;
 use st_sim::rollout::{load_actions, replay, replay_json, run_expert, write_render, StepRecord};
 use st_sim::{AssetSource, Env, EnvConfig, Task};
 
+use super::policy::{PolicySource, StVlaArgs};
+
 /// Arguments of `stvla sim`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -72,9 +74,13 @@ struct Common {
 struct RunArgs {
     #[command(flatten)]
     common: Common,
-    /// Policy: `scripted` (privileged expert).
+    /// Policy: `scripted` (the privileged expert), `ws://HOST:PORT` (any openpi-protocol
+    /// server) or a checkpoint directory (ST-VLA).
     #[arg(long, default_value = "scripted")]
     policy: String,
+    /// ST-VLA settings, for a checkpoint policy.
+    #[command(flatten)]
+    stvla: StVlaArgs,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -202,22 +208,6 @@ fn parse_tasks(s: &str) -> anyhow::Result<Vec<Task>> {
     Ok(s.split(',').map(Task::parse).collect::<Result<_, _>>()?)
 }
 
-fn ee_state(obs: &st_sim::Observation) -> [f32; 7] {
-    let t = st_sim::math::from_pose(&obs.tcp_pose);
-    let (r, p, y) = t.rotation.euler_angles();
-    let v = t.translation.vector;
-    let open = ((obs.qpos[6] - 0.015) / (0.037 - 0.015)).clamp(0.0, 1.0);
-    [
-        v.x as f32,
-        v.y as f32,
-        v.z as f32,
-        r as f32,
-        p as f32,
-        y as f32,
-        open as f32,
-    ]
-}
-
 fn record(assets: Option<&Path>, a: &RecordArgs) -> anyhow::Result<()> {
     use st_core::episode::{Episode, EpisodeMeta, Metric, Step};
     let tasks = parse_tasks(&a.tasks)?;
@@ -254,7 +244,7 @@ fn record(assets: Option<&Path>, a: &RecordArgs) -> anyhow::Result<()> {
                     let mut step = Step::new(
                         prev.rgb.clone(),
                         st_core::Action::from_array(r.action),
-                        ee_state(&prev),
+                        st_eval::closed_loop::ee_state(&prev),
                     );
                     if !no_depth {
                         step.depth = Some(prev.depth.clone());
@@ -307,11 +297,11 @@ fn record(assets: Option<&Path>, a: &RecordArgs) -> anyhow::Result<()> {
 
 fn run_episode(assets: Option<&Path>, a: &RunArgs) -> anyhow::Result<()> {
     let task = task_of(&a.common)?;
-    if a.policy != "scripted" {
-        anyhow::bail!("unknown policy {:?}: expected `scripted`", a.policy);
-    }
+    let source = PolicySource::parse(&a.policy)?;
+    let mut policy = source.factory(&a.stvla)?()?;
     let want_gif = a.gif_width > 0;
-    let mut env = env(assets, 640, 480, want_gif)?;
+    let needs_images = !matches!(source, PolicySource::Scripted);
+    let mut env = env(assets, 640, 480, want_gif || needs_images)?;
     let mut frames: Vec<image::RgbaImage> = Vec::new();
     let gw = a.gif_width.max(2);
     let gh = gw * 3 / 4;
@@ -329,8 +319,9 @@ fn run_episode(assets: Option<&Path>, a: &RunArgs) -> anyhow::Result<()> {
         }
         Ok(())
     };
-    let rec = run_expert(
+    let rec = st_eval::run_episode(
         &mut env,
+        policy.as_mut(),
         task,
         a.common.episode,
         a.common.seed,
@@ -355,7 +346,7 @@ fn run_episode(assets: Option<&Path>, a: &RunArgs) -> anyhow::Result<()> {
         "episode_id": rec.episode_id,
         "seed": rec.seed,
         "instruction": rec.instruction,
-        "policy": a.policy,
+        "policy": source.name(),
         "steps": rec.steps,
         "gcs": rec.score.grasped,
         "sr": rec.score.success,

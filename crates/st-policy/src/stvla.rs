@@ -1,0 +1,320 @@
+//! The ST-VLA policy: Spatial Traces drawn into the depth map (or, for the TraceVLA-style
+//! baseline, onto a second RGB image), a SpatialVLA-architecture checkpoint, de-tokenised and
+//! un-normalised action chunks, and SimplerEnv's chunk ensembling.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+use st_core::Rgb8Image;
+use st_model::act::{act, ActRequest};
+use st_model::ensemble::ChunkEnsembler;
+use st_model::processor::ProcessorConfig;
+use st_model::prompt::InputMode;
+use st_model::{Checkpoint, LoadOptions, SpatialVla};
+use st_traces::{
+    draw_traces_rgb, DepthVariant, LkConfig, RgbRenderConfig, SpatialTraces, SpatialTracesConfig,
+};
+
+use crate::error::{PolicyError, Result};
+use crate::policy::{ActionChunk, Policy, PolicyMetadata, PolicyObservation};
+
+/// How Spatial Traces reach the model.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TraceInput {
+    /// No traces: the untouched depth map (the SpatialVLA baseline).
+    None,
+    /// Traces drawn into the depth map with variant A.
+    A,
+    /// Traces drawn into the depth map with variant B.
+    B,
+    /// Traces drawn into the depth map with variant C (the paper's best).
+    #[default]
+    C,
+    /// TraceVLA-style: traces drawn on a copy of the RGB image, both images given to the model.
+    TraceVla,
+}
+
+impl TraceInput {
+    /// The depth variant, for the three depth modes.
+    #[must_use]
+    pub fn depth_variant(self) -> Option<DepthVariant> {
+        match self {
+            Self::A => Some(DepthVariant::A),
+            Self::B => Some(DepthVariant::B),
+            Self::C => Some(DepthVariant::C),
+            Self::None | Self::TraceVla => None,
+        }
+    }
+
+    /// The lower-case name used on the command line.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::A => "a",
+            Self::B => "b",
+            Self::C => "c",
+            Self::TraceVla => "tracevla",
+        }
+    }
+}
+
+impl std::str::FromStr for TraceInput {
+    type Err = PolicyError;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "none" => Ok(Self::None),
+            "a" => Ok(Self::A),
+            "b" => Ok(Self::B),
+            "c" => Ok(Self::C),
+            "tracevla" => Ok(Self::TraceVla),
+            _ => Err(PolicyError::Setup(format!(
+                "traces: expected none, a, b, c or tracevla, got {s:?}"
+            ))),
+        }
+    }
+}
+
+/// Settings of the ST-VLA policy.
+#[derive(Clone, Debug)]
+pub struct StVlaConfig {
+    /// How traces reach the model.
+    pub traces: TraceInput,
+    /// The Spatial Traces pipeline (its depth variant is set from [`StVlaConfig::traces`]).
+    pub pipeline: SpatialTracesConfig,
+    /// Tracker settings.
+    pub lk: LkConfig,
+    /// Dataset statistics key for un-normalisation; `None` takes the only one, else
+    /// `bridge_orig/1.0.0`.
+    pub unnorm_key: Option<String>,
+    /// Ensemble overlapping chunks (SimplerEnv's setting) and return one action per step;
+    /// `false` returns the whole chunk.
+    pub ensemble: bool,
+    /// Separator token between the two images in TraceVLA mode.
+    pub separator: u32,
+}
+
+impl Default for StVlaConfig {
+    fn default() -> Self {
+        Self {
+            traces: TraceInput::C,
+            pipeline: SpatialTracesConfig::default(),
+            lk: LkConfig::default(),
+            unnorm_key: None,
+            ensemble: true,
+            separator: 108,
+        }
+    }
+}
+
+/// A loaded checkpoint shared by every policy instance (one per server connection).
+pub struct StVlaModel {
+    model: SpatialVla,
+    processor: ProcessorConfig,
+    tokenizer: tokenizers::Tokenizer,
+    name: String,
+}
+
+impl StVlaModel {
+    /// Loads a checkpoint directory (HF layout with `processor_config.json` and
+    /// `tokenizer.json`).
+    pub fn load(dir: &Path) -> Result<Self> {
+        let setup = |e: st_model::ModelError| PolicyError::Setup(e.to_string());
+        let ckpt = Checkpoint::open(dir).map_err(setup)?;
+        let processor = ckpt.processor.clone().ok_or_else(|| {
+            PolicyError::Setup(format!(
+                "{}: no processor_config.json (needed for the action grids and statistics)",
+                dir.display()
+            ))
+        })?;
+        let tokenizer = ckpt.tokenizer().map_err(setup)?;
+        let model = ckpt.load_model(&LoadOptions::default()).map_err(setup)?;
+        let name = dir.file_name().map_or_else(
+            || dir.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        Ok(Self {
+            model,
+            processor,
+            tokenizer,
+            name,
+        })
+    }
+
+    /// The model.
+    #[must_use]
+    pub fn model(&self) -> &SpatialVla {
+        &self.model
+    }
+
+    /// The processor configuration.
+    #[must_use]
+    pub fn processor(&self) -> &ProcessorConfig {
+        &self.processor
+    }
+
+    /// Token ids of an instruction as SpatialVLA's processor makes them: lower-cased, followed by
+    /// `"\n"`, no bos.
+    pub fn text_ids(&self, instruction: &str) -> Result<Vec<u32>> {
+        let text = format!("{}\n", instruction.trim().to_lowercase());
+        self.tokenizer
+            .encode(text.as_str(), false)
+            .map(|e| e.get_ids().to_vec())
+            .map_err(|e| PolicyError::Inference(format!("tokenizer: {e}")))
+    }
+
+    fn unnorm_key(&self, wanted: Option<&str>) -> String {
+        match wanted {
+            Some(k) => k.to_owned(),
+            None if self.processor.statistics.len() == 1 => self
+                .processor
+                .statistics
+                .keys()
+                .next()
+                .cloned()
+                .unwrap_or_default(),
+            None => "bridge_orig/1.0.0".to_owned(),
+        }
+    }
+}
+
+/// One episode's ST-VLA policy over a shared [`StVlaModel`].
+pub struct StVlaPolicy {
+    shared: Arc<StVlaModel>,
+    cfg: StVlaConfig,
+    unnorm_key: String,
+    traces: Option<SpatialTraces>,
+    ensembler: ChunkEnsembler,
+    text: Option<(String, Vec<u32>)>,
+}
+
+impl StVlaPolicy {
+    /// A policy over `shared` with `cfg`; the pipeline and statistics key are checked here.
+    pub fn new(shared: Arc<StVlaModel>, cfg: StVlaConfig) -> Result<Self> {
+        let unnorm_key = shared.unnorm_key(cfg.unnorm_key.as_deref());
+        shared
+            .processor
+            .stats(&unnorm_key)
+            .map_err(|e| PolicyError::Setup(e.to_string()))?;
+        let traces = if cfg.traces == TraceInput::None {
+            None
+        } else {
+            let mut pc = cfg.pipeline.clone();
+            if let Some(v) = cfg.traces.depth_variant() {
+                pc.depth.variant = v;
+            }
+            Some(
+                SpatialTraces::new(pc, cfg.lk)
+                    .map_err(|e| PolicyError::Setup(format!("spatial traces: {e}")))?,
+            )
+        };
+        let chunk = shared.processor.action_chunk_size;
+        Ok(Self {
+            shared,
+            unnorm_key,
+            traces,
+            ensembler: ChunkEnsembler::new(chunk, -0.8),
+            text: None,
+            cfg,
+        })
+    }
+
+    fn text_ids(&mut self, prompt: &str) -> Result<Vec<u32>> {
+        if let Some((p, ids)) = &self.text {
+            if p == prompt {
+                return Ok(ids.clone());
+            }
+        }
+        let ids = self.shared.text_ids(prompt)?;
+        self.text = Some((prompt.to_owned(), ids.clone()));
+        Ok(ids)
+    }
+}
+
+impl Policy for StVlaPolicy {
+    fn metadata(&self) -> PolicyMetadata {
+        let s = self.shared.model.config().vision_config.image_size;
+        PolicyMetadata {
+            policy: format!(
+                "st-vla:{} traces={}",
+                self.shared.name,
+                self.cfg.traces.name()
+            ),
+            action_horizon: if self.cfg.ensemble {
+                1
+            } else {
+                self.shared.processor.action_chunk_size
+            },
+            action_dim: 7,
+            image_size: Some([s, s]),
+            uses_depth: true,
+        }
+    }
+
+    fn reset(&mut self) {
+        if let Some(t) = &mut self.traces {
+            t.reset();
+        }
+        self.ensembler.reset();
+    }
+
+    fn infer(&mut self, obs: &PolicyObservation) -> Result<ActionChunk> {
+        let depth = obs.depth.as_ref().ok_or_else(|| {
+            PolicyError::BadObservation(
+                "the ST-VLA policy needs `observation/depth` (metres, aligned with the image); \
+                 depth from RGB (ZoeDepth) is not wired in yet"
+                    .into(),
+            )
+        })?;
+        let text_ids = self.text_ids(&obs.prompt)?;
+        let mut traced_rgb: Option<Rgb8Image> = None;
+        let traced_depth = match &mut self.traces {
+            None => None,
+            Some(p) => {
+                let out = p
+                    .step(obs.image.clone(), depth.clone())
+                    .map_err(|e| PolicyError::Inference(format!("spatial traces: {e}")))?;
+                if self.cfg.traces == TraceInput::TraceVla {
+                    traced_rgb = Some(
+                        draw_traces_rgb(&obs.image, &out.traces, &RgbRenderConfig::default())
+                            .map_err(|e| PolicyError::Inference(format!("trace overlay: {e}")))?,
+                    );
+                    None
+                } else {
+                    Some(out.traced_depth)
+                }
+            }
+        };
+        let req = ActRequest {
+            rgb: &obs.image,
+            depth: traced_depth.as_ref().unwrap_or(depth),
+            traced_rgb: traced_rgb.as_ref(),
+            text_ids,
+            intrinsics_key: self.unnorm_key.clone(),
+            unnorm_key: self.unnorm_key.clone(),
+            mode: if traced_rgb.is_some() {
+                InputMode::TraceVla {
+                    separator: self.cfg.separator,
+                }
+            } else {
+                InputMode::Single
+            },
+        };
+        let out = act(&self.shared.model, &self.shared.processor, &req)
+            .map_err(|e| PolicyError::Inference(e.to_string()))?;
+        let to32 = |a: &[f64; 7]| a.map(|v| v as f32);
+        let actions = if self.cfg.ensemble {
+            let a = self
+                .ensembler
+                .step(&out.actions)
+                .map_err(|e| PolicyError::Inference(e.to_string()))?;
+            vec![to32(&a)]
+        } else {
+            out.actions.iter().map(to32).collect()
+        };
+        Ok(ActionChunk { actions })
+    }
+}

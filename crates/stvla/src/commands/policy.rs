@@ -1,0 +1,127 @@
+//! The policy options shared by `serve`, `sim run` and `eval`: which policy, and the ST-VLA
+//! settings (traces, buffer, ensembling) when it is a checkpoint.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::Context;
+use st_policy::{
+    Policy, PolicyFactory, ReplayPolicy, ScriptedPolicy, StVlaConfig, StVlaModel, StVlaPolicy,
+    TraceInput,
+};
+use st_serve::client::RemotePolicy;
+
+/// ST-VLA settings, for a checkpoint policy.
+#[derive(clap::Args, Debug, Clone)]
+pub struct StVlaArgs {
+    /// How traces reach the model: none (untouched depth), a, b, c (drawn into depth; c is the
+    /// paper's best) or tracevla (drawn on a second RGB image).
+    #[arg(long, default_value = "c", value_parser = parse_traces)]
+    pub traces: TraceInput,
+    /// Frames in the observation buffer (the paper: 30; 7 and 15 in its ablation).
+    #[arg(long, default_value_t = 30)]
+    pub buffer: usize,
+    /// Return the whole predicted chunk instead of SimplerEnv's ensembled single action.
+    #[arg(long)]
+    pub no_ensemble: bool,
+    /// Statistics key of processor_config.json for un-normalisation (default: the only one,
+    /// else bridge_orig/1.0.0).
+    #[arg(long)]
+    pub unnorm_key: Option<String>,
+}
+
+fn parse_traces(s: &str) -> Result<TraceInput, String> {
+    s.parse().map_err(|e: st_policy::PolicyError| e.to_string())
+}
+
+impl StVlaArgs {
+    /// The policy configuration.
+    pub fn config(&self) -> StVlaConfig {
+        let mut cfg = StVlaConfig {
+            traces: self.traces,
+            ensemble: !self.no_ensemble,
+            unnorm_key: self.unnorm_key.clone(),
+            ..StVlaConfig::default()
+        };
+        cfg.pipeline.buffer = self.buffer;
+        cfg
+    }
+}
+
+/// Where a policy comes from.
+#[derive(Debug, Clone)]
+pub enum PolicySource {
+    /// The simulator's scripted expert.
+    Scripted,
+    /// A recorded action list.
+    Replay {
+        /// `{"actions": [[7 floats], ...]}`.
+        actions: PathBuf,
+        /// Actions per reply.
+        horizon: usize,
+    },
+    /// An openpi-protocol server.
+    Remote(String),
+    /// A checkpoint directory.
+    Checkpoint(PathBuf),
+}
+
+impl PolicySource {
+    /// Parses `scripted`, `ws://HOST:PORT` or a checkpoint directory.
+    pub fn parse(s: &str) -> anyhow::Result<Self> {
+        if s == "scripted" {
+            return Ok(Self::Scripted);
+        }
+        if s.starts_with("ws://") || s.starts_with("wss://") {
+            return Ok(Self::Remote(s.to_owned()));
+        }
+        let dir = PathBuf::from(s);
+        anyhow::ensure!(
+            dir.join("config.json").is_file(),
+            "--policy {s:?}: expected `scripted`, `ws://HOST:PORT` or a checkpoint directory \
+             (with config.json)"
+        );
+        Ok(Self::Checkpoint(dir))
+    }
+
+    /// A short name for logs and reports.
+    pub fn name(&self) -> String {
+        match self {
+            Self::Scripted => "scripted".into(),
+            Self::Replay { actions, .. } => format!("replay:{}", actions.display()),
+            Self::Remote(url) => url.clone(),
+            Self::Checkpoint(dir) => dir.display().to_string(),
+        }
+    }
+
+    /// A factory of fresh policies (a checkpoint is loaded once and shared).
+    pub fn factory(&self, st: &StVlaArgs) -> anyhow::Result<PolicyFactory> {
+        Ok(match self {
+            Self::Scripted => Arc::new(|| Ok(Box::new(ScriptedPolicy::new()) as Box<dyn Policy>)),
+            Self::Replay { actions, horizon } => {
+                let template = ReplayPolicy::from_json_file(actions, *horizon)?;
+                Arc::new(move || Ok(Box::new(template.clone()) as Box<dyn Policy>))
+            }
+            Self::Remote(url) => {
+                let url = url.clone();
+                Arc::new(move || {
+                    RemotePolicy::connect(&url)
+                        .map(|p| Box::new(p) as Box<dyn Policy>)
+                        .map_err(|e| st_policy::PolicyError::Setup(e.to_string()))
+                })
+            }
+            Self::Checkpoint(dir) => {
+                let model = Arc::new(
+                    StVlaModel::load(dir)
+                        .with_context(|| format!("loading checkpoint {}", dir.display()))?,
+                );
+                let cfg = st.config();
+                // Fail now, not at the first connection, when the settings are wrong.
+                StVlaPolicy::new(model.clone(), cfg.clone())?;
+                Arc::new(move || {
+                    Ok(Box::new(StVlaPolicy::new(model.clone(), cfg.clone())?) as Box<dyn Policy>)
+                })
+            }
+        })
+    }
+}
