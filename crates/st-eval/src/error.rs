@@ -9,6 +9,23 @@ pub enum EvalError {
     /// The policy failed.
     #[error("policy: {0}")]
     Policy(#[from] st_policy::PolicyError),
+    /// An output could not be made (a video, a chart).
+    #[error("{0}")]
+    Output(String),
+    /// A file could not be read or written.
+    #[error("{path}: {message}")]
+    File {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// The output folder holds a run with other settings.
+    #[error("{0}")]
+    Mismatch(String),
+    /// A core I/O error (atomic writes).
+    #[error(transparent)]
+    Core(#[from] st_core::CoreError),
 }
 
 /// Result alias of `st-eval`.

@@ -4,9 +4,18 @@
 //! the end-effector state and the expert state for the scripted policy) goes to the policy, its
 //! raw actions pass through SimplerEnv's WidowX post-processing ([`st_sim::adapter::env_action`])
 //! and are executed in order, and the episode is scored with the simulator's metrics.
+//! [`run::run_eval`] runs many episodes in parallel, resumably, and writes `eval_info.json`, the
+//! paper's table (`results.md`) and its bar chart (`chart.png`).
 
+pub mod chart;
 pub mod closed_loop;
 pub mod error;
+pub mod font;
+pub mod report;
+pub mod run;
+pub mod video;
 
 pub use closed_loop::{policy_observation, run_episode};
 pub use error::EvalError;
+pub use report::{EpisodeResult, EvalInfo, Rates};
+pub use run::{run_eval, EvalPlan};

@@ -68,6 +68,11 @@ pub trait Policy: Send {
     fn reset(&mut self);
     /// Maps the current observation to an action chunk.
     fn infer(&mut self, obs: &PolicyObservation) -> Result<ActionChunk>;
+    /// The Spatial Traces the last [`Policy::infer`] used, in its image's pixels (none for
+    /// policies without traces); evaluations draw them into the episode videos.
+    fn last_traces(&self) -> &[st_traces::Trace] {
+        &[]
+    }
 }
 
 /// Builds a fresh policy (one per server connection, so per-connection state stays apart).

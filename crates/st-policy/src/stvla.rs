@@ -189,6 +189,7 @@ pub struct StVlaPolicy {
     traces: Option<SpatialTraces>,
     ensembler: ChunkEnsembler,
     text: Option<(String, Vec<u32>)>,
+    last_traces: Vec<st_traces::Trace>,
 }
 
 impl StVlaPolicy {
@@ -218,6 +219,7 @@ impl StVlaPolicy {
             traces,
             ensembler: ChunkEnsembler::new(chunk, -0.8),
             text: None,
+            last_traces: Vec::new(),
             cfg,
         })
     }
@@ -259,6 +261,11 @@ impl Policy for StVlaPolicy {
             t.reset();
         }
         self.ensembler.reset();
+        self.last_traces.clear();
+    }
+
+    fn last_traces(&self) -> &[st_traces::Trace] {
+        &self.last_traces
     }
 
     fn infer(&mut self, obs: &PolicyObservation) -> Result<ActionChunk> {
@@ -277,7 +284,7 @@ impl Policy for StVlaPolicy {
                 let out = p
                     .step(obs.image.clone(), depth.clone())
                     .map_err(|e| PolicyError::Inference(format!("spatial traces: {e}")))?;
-                if self.cfg.traces == TraceInput::TraceVla {
+                let traced = if self.cfg.traces == TraceInput::TraceVla {
                     traced_rgb = Some(
                         draw_traces_rgb(&obs.image, &out.traces, &RgbRenderConfig::default())
                             .map_err(|e| PolicyError::Inference(format!("trace overlay: {e}")))?,
@@ -285,7 +292,9 @@ impl Policy for StVlaPolicy {
                     None
                 } else {
                     Some(out.traced_depth)
-                }
+                };
+                self.last_traces = out.traces;
+                traced
             }
         };
         let req = ActRequest {

@@ -26,6 +26,8 @@ enum Command {
     Model(commands::model::Args),
     /// Serve a policy over openpi's websocket protocol.
     Serve(commands::serve::Args),
+    /// Closed-loop evaluation in the simulator: GCS and SR per task, table, chart, videos.
+    Eval(commands::eval::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -37,6 +39,7 @@ fn main() -> std::process::ExitCode {
         Command::Data(a) => commands::data::run(a),
         Command::Model(a) => commands::model::run(a),
         Command::Serve(a) => commands::serve::run(a),
+        Command::Eval(a) => commands::eval::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -149,7 +149,21 @@ fn init_then_info_forward_act() {
     let (ok2, out2, _) = stvla(&args);
     assert!(ok2);
     assert_eq!(out, out2, "deterministic");
+    // `init` wrote a byte-level tokenizer.json, so the instruction itself is enough.
+    let (ok, _, err) = stvla(&[
+        "model",
+        "act",
+        p(&ck),
+        "--image",
+        p(&ip),
+        "--depth",
+        p(&dp),
+        "--instruction",
+        "put carrot on plate",
+    ]);
+    assert!(ok, "{err}");
     // Without a tokenizer.json and without --text-ids: a clear error.
+    std::fs::remove_file(ck.join("tokenizer.json")).unwrap();
     let (ok, _, err) = stvla(&[
         "model",
         "act",

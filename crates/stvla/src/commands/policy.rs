@@ -28,6 +28,9 @@ pub struct StVlaArgs {
     /// else bridge_orig/1.0.0).
     #[arg(long)]
     pub unnorm_key: Option<String>,
+    /// Seed of the trace sampling (set by `stvla eval --seed`).
+    #[arg(skip)]
+    pub seed: u64,
 }
 
 fn parse_traces(s: &str) -> Result<TraceInput, String> {
@@ -44,6 +47,7 @@ impl StVlaArgs {
             ..StVlaConfig::default()
         };
         cfg.pipeline.buffer = self.buffer;
+        cfg.pipeline.select.seed = self.seed;
         cfg
     }
 }

@@ -172,7 +172,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 /// Parses `A..B` (end exclusive) or `a,b,c`, every id in `0..24`.
-fn parse_episodes(s: &str) -> anyhow::Result<Vec<usize>> {
+pub(crate) fn parse_episodes(s: &str) -> anyhow::Result<Vec<usize>> {
     let ids: Vec<usize> = if let Some((a, b)) = s.split_once("..") {
         let a: usize = a
             .trim()
@@ -201,7 +201,7 @@ fn parse_episodes(s: &str) -> anyhow::Result<Vec<usize>> {
     Ok(ids)
 }
 
-fn parse_tasks(s: &str) -> anyhow::Result<Vec<Task>> {
+pub(crate) fn parse_tasks(s: &str) -> anyhow::Result<Vec<Task>> {
     if s.trim() == "all" {
         return Ok(Task::ALL.to_vec());
     }
@@ -302,20 +302,13 @@ fn run_episode(assets: Option<&Path>, a: &RunArgs) -> anyhow::Result<()> {
     let want_gif = a.gif_width > 0;
     let needs_images = !matches!(source, PolicySource::Scripted);
     let mut env = env(assets, 640, 480, want_gif || needs_images)?;
-    let mut frames: Vec<image::RgbaImage> = Vec::new();
-    let gw = a.gif_width.max(2);
-    let gh = gw * 3 / 4;
+    let mut video = st_eval::video::Video::new(a.gif_width);
+    let mut frame_error = None;
     let mut cb = |obs: &st_sim::Observation, _r: &StepRecord| -> st_sim::error::Result<()> {
-        if want_gif && obs.rgb.width > 0 {
-            let mut f = image::RgbaImage::new(gw as u32, gh as u32);
-            for (x, y, p) in f.enumerate_pixels_mut() {
-                let c = obs.rgb.pixel(
-                    x as usize * obs.rgb.width / gw,
-                    y as usize * obs.rgb.height / gh,
-                );
-                *p = image::Rgba([c[0], c[1], c[2], 255]);
+        if want_gif {
+            if let Err(e) = video.push(&obs.rgb, &[]) {
+                frame_error.get_or_insert(e);
             }
-            frames.push(f);
         }
         Ok(())
     };
@@ -328,18 +321,11 @@ fn run_episode(assets: Option<&Path>, a: &RunArgs) -> anyhow::Result<()> {
         Some(&mut cb),
     )?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    if let Some(e) = frame_error {
+        return Err(e.into());
+    }
     if want_gif {
-        let mut bytes = Vec::new();
-        {
-            let mut enc = image::codecs::gif::GifEncoder::new_with_speed(&mut bytes, 20);
-            enc.set_repeat(image::codecs::gif::Repeat::Infinite)?;
-            for f in frames {
-                let frame =
-                    image::Frame::from_parts(f, 0, 0, image::Delay::from_numer_denom_ms(200, 1));
-                enc.encode_frame(frame)?;
-            }
-        }
-        st_core::io::write_atomic(&a.out.join("episode.gif"), &bytes)?;
+        st_core::io::write_atomic(&a.out.join("episode.gif"), &video.encode_gif(200)?)?;
     }
     let metrics = serde_json::json!({
         "task": rec.task,

@@ -1,0 +1,291 @@
+//! `stvla eval`: closed-loop evaluation in the simulator, with the paper's metrics, table and
+//! chart; `stvla eval sweep CONFIG.toml` runs several policies/settings into one table.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use serde::Deserialize;
+use st_eval::run::{run_label, write_summary};
+use st_eval::{run_eval, EpisodeResult, EvalInfo, EvalPlan};
+use st_sim::{AssetSource, EnvConfig};
+
+use super::policy::{PolicySource, StVlaArgs};
+use super::sim::{parse_episodes, parse_tasks};
+
+/// Arguments of `stvla eval`.
+#[derive(clap::Args, Debug)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct Args {
+    /// Sweeps.
+    #[command(subcommand)]
+    command: Option<Cmd>,
+    /// The run.
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(clap::Subcommand, Debug)]
+enum Cmd {
+    /// Run every `[[run]]` of a TOML file into one combined table and chart.
+    Sweep {
+        /// The sweep file: top-level `out`, `tasks`, `episodes`, `seed`, `jobs`, `video_width`
+        /// and `[[run]]` tables with `label`, `policy`, `traces`, `buffer`.
+        config: PathBuf,
+    },
+}
+
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    /// `scripted`, `ws://HOST:PORT`, or a checkpoint directory.
+    #[arg(long)]
+    policy: Option<String>,
+    /// Comma-separated tasks (spoon, carrot, stack, eggplant), or `all`.
+    #[arg(long, default_value = "all")]
+    tasks: String,
+    /// Episode ids as `A..B` (end exclusive) or a comma list.
+    #[arg(long, default_value = "0..24")]
+    episodes: String,
+    /// ST-VLA settings, for a checkpoint policy.
+    #[command(flatten)]
+    stvla: StVlaArgs,
+    /// Seed of the episodes and of the trace sampling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Episodes run in parallel (one simulator and one policy each).
+    #[arg(long, default_value_t = 1)]
+    jobs: usize,
+    /// Output folder; an interrupted run started again skips its finished episodes.
+    #[arg(long, default_value = "out/eval")]
+    out: PathBuf,
+    /// Width of the per-episode GIFs with the traces drawn (0: no videos).
+    #[arg(long, default_value_t = 320)]
+    video_width: usize,
+    /// Row name in the table (default: the policy).
+    #[arg(long)]
+    label: Option<String>,
+    /// Assets folder (default: `$STVLA_ASSETS`, then `../shared/assets/simpler_bridge`, else
+    /// primitive scenes).
+    #[arg(long)]
+    assets: Option<PathBuf>,
+}
+
+/// Runs `stvla eval`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.command {
+        Some(Cmd::Sweep { config }) => sweep(&config),
+        None => {
+            let r = args.run;
+            let policy = r
+                .policy
+                .as_deref()
+                .context("name the policy: --policy scripted | ws://HOST:PORT | CHECKPOINT_DIR")?;
+            let env = env_config(r.assets.as_deref());
+            let info = evaluate(&Setting {
+                label: r.label.clone(),
+                policy: policy.to_owned(),
+                stvla: r.stvla.clone(),
+                tasks: r.tasks.clone(),
+                episodes: r.episodes.clone(),
+                seed: r.seed,
+                jobs: r.jobs,
+                video_width: r.video_width,
+                out: r.out.clone(),
+                env,
+            })?;
+            print_summary(&r.out, &info);
+            Ok(())
+        }
+    }
+}
+
+fn env_config(assets: Option<&Path>) -> EnvConfig {
+    let source = AssetSource::resolve(assets);
+    eprintln!("stvla eval: {}", source.describe());
+    EnvConfig {
+        assets: source,
+        ..EnvConfig::default()
+    }
+}
+
+/// One evaluation: a policy, its settings and the episodes.
+struct Setting {
+    label: Option<String>,
+    policy: String,
+    stvla: StVlaArgs,
+    tasks: String,
+    episodes: String,
+    seed: u64,
+    jobs: usize,
+    video_width: usize,
+    out: PathBuf,
+    env: EnvConfig,
+}
+
+fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
+    let source = PolicySource::parse(&s.policy)?;
+    let mut stvla = s.stvla.clone();
+    let mut run = serde_json::json!({"policy": source.name(), "seed": s.seed});
+    if let PolicySource::Checkpoint(_) = source {
+        run["traces"] = stvla.traces.name().into();
+        run["buffer"] = stvla.buffer.into();
+        run["ensemble"] = (!stvla.no_ensemble).into();
+    }
+    stvla.seed = s.seed;
+    if let Some(l) = &s.label {
+        run["label"] = l.clone().into();
+    }
+    let factory = source.factory(&stvla)?;
+    let plan = EvalPlan {
+        tasks: parse_tasks(&s.tasks)?,
+        episodes: parse_episodes(&s.episodes)?,
+        seed: s.seed,
+        jobs: s.jobs.max(1),
+        video_width: s.video_width,
+        env: s.env.clone(),
+        needs_images: !matches!(source, PolicySource::Scripted),
+        out: s.out.clone(),
+        run,
+    };
+    let t0 = Instant::now();
+    let progress = |r: &EpisodeResult, done: usize, total: usize, skipped: bool| {
+        let note = if skipped {
+            "already done".to_string()
+        } else {
+            format!("{} steps, {:.1} s", r.steps, r.wall_s)
+        };
+        let elapsed = t0.elapsed().as_secs_f64();
+        eprintln!(
+            "[{done}/{total}] {} {:02}: GCS={} SR={} ({note}; {elapsed:.0} s elapsed)",
+            r.task,
+            r.episode_id,
+            u8::from(r.gcs),
+            u8::from(r.sr)
+        );
+    };
+    Ok(run_eval(&plan, &factory, &progress)?)
+}
+
+fn print_summary(out: &Path, info: &EvalInfo) {
+    for (task, r) in &info.per_task {
+        println!(
+            "{task:>9}: GCS {:5.1}%  SR {:5.1}%  ({} episodes)",
+            100.0 * r.gcs,
+            100.0 * r.sr,
+            r.n_episodes
+        );
+    }
+    println!(
+        "     mean: GCS {:5.1}%  SR {:5.1}%  -> {}/{{eval_info.json,results.md,chart.png}}",
+        100.0 * info.mean_over_tasks[0],
+        100.0 * info.mean_over_tasks[1],
+        out.display()
+    );
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SweepFile {
+    out: PathBuf,
+    #[serde(default = "all")]
+    tasks: String,
+    #[serde(default = "all_episodes")]
+    episodes: String,
+    #[serde(default)]
+    seed: u64,
+    #[serde(default = "one")]
+    jobs: usize,
+    #[serde(default)]
+    video_width: usize,
+    assets: Option<PathBuf>,
+    run: Vec<SweepRun>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SweepRun {
+    label: String,
+    policy: String,
+    #[serde(default = "default_traces")]
+    traces: String,
+    #[serde(default = "thirty")]
+    buffer: usize,
+    #[serde(default)]
+    no_ensemble: bool,
+    unnorm_key: Option<String>,
+}
+
+fn all() -> String {
+    "all".into()
+}
+fn all_episodes() -> String {
+    "0..24".into()
+}
+fn one() -> usize {
+    1
+}
+fn thirty() -> usize {
+    30
+}
+fn default_traces() -> String {
+    "c".into()
+}
+
+fn slug(label: &str) -> String {
+    label
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() {
+                c.to_ascii_lowercase()
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+fn sweep(config: &Path) -> anyhow::Result<()> {
+    let text =
+        std::fs::read_to_string(config).with_context(|| format!("reading {}", config.display()))?;
+    let file: SweepFile =
+        toml::from_str(&text).with_context(|| format!("{}: not a sweep file", config.display()))?;
+    anyhow::ensure!(
+        !file.run.is_empty(),
+        "{}: no [[run]] table",
+        config.display()
+    );
+    let env = env_config(file.assets.as_deref());
+    let mut rows = Vec::new();
+    for (i, r) in file.run.iter().enumerate() {
+        let traces = r
+            .traces
+            .parse()
+            .with_context(|| format!("{}: run {} ({})", config.display(), i + 1, r.label))?;
+        let out = file.out.join(format!("{:02}_{}", i + 1, slug(&r.label)));
+        eprintln!("== {} -> {}", r.label, out.display());
+        let info = evaluate(&Setting {
+            label: Some(r.label.clone()),
+            policy: r.policy.clone(),
+            stvla: StVlaArgs {
+                traces,
+                buffer: r.buffer,
+                no_ensemble: r.no_ensemble,
+                unnorm_key: r.unnorm_key.clone(),
+                seed: file.seed,
+            },
+            tasks: file.tasks.clone(),
+            episodes: file.episodes.clone(),
+            seed: file.seed,
+            jobs: file.jobs,
+            video_width: file.video_width,
+            out,
+            env: env.clone(),
+        })?;
+        rows.push((run_label(&info.run), info));
+    }
+    write_summary(&file.out, &rows)?;
+    let text = serde_json::to_string_pretty(&rows.iter().map(|(_, i)| i).collect::<Vec<_>>())?;
+    st_core::io::write_atomic(&file.out.join("sweep_info.json"), text.as_bytes())?;
+    println!("{}", std::fs::read_to_string(file.out.join("results.md"))?);
+    Ok(())
+}

@@ -1,0 +1,164 @@
+//! `stvla eval` end to end: the scripted policy over a few episodes writes eval_info.json,
+//! results.md, chart.png and per-episode results; a rerun resumes without redoing finished
+//! episodes; `--jobs 2` gives the same numbers as `--jobs 1`; other settings in the same folder
+//! are refused; a checkpoint policy writes videos; a sweep writes one combined table.
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
+use std::path::Path;
+use std::process::Command;
+
+fn stvla(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_stvla"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn info(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("eval_info.json")).unwrap()).unwrap()
+}
+
+/// The per-episode outcomes without their timings.
+fn outcomes(v: &serde_json::Value) -> Vec<(String, u64, bool, bool, u64)> {
+    v["episodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            (
+                e["task"].as_str().unwrap().to_string(),
+                e["episode_id"].as_u64().unwrap(),
+                e["gcs"].as_bool().unwrap(),
+                e["sr"].as_bool().unwrap(),
+                e["steps"].as_u64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn scripted_eval_reports_resumes_and_parallelises() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a");
+    let a_s = a.to_str().unwrap();
+    let base = [
+        "eval",
+        "--policy",
+        "scripted",
+        "--tasks",
+        "carrot,spoon",
+        "--video-width",
+        "0",
+    ];
+    let (ok, stdout, err) = stvla(&[&base[..], &["--episodes", "0..2", "--out", a_s]].concat());
+    assert!(ok, "{err}");
+    assert!(stdout.contains("mean: GCS"), "{stdout}");
+    let v = info(&a);
+    assert_eq!(v["overall"]["n_episodes"], 4);
+    for t in ["carrot", "spoon"] {
+        let r = &v["per_task"][t];
+        assert_eq!(r["n_episodes"], 2);
+        let (g, s) = (r["gcs"].as_f64().unwrap(), r["sr"].as_f64().unwrap());
+        assert!((0.0..=1.0).contains(&g) && s <= g, "{r}");
+    }
+    let md = std::fs::read_to_string(a.join("results.md")).unwrap();
+    assert!(
+        md.contains("| scripted |") && md.contains("Carrot GCS"),
+        "{md}"
+    );
+    let chart = image::open(a.join("chart.png")).unwrap();
+    assert!(chart.width() >= 300);
+
+    // Extending the episode range resumes: the finished episodes are not run again.
+    let done = a.join("episodes/carrot_00/result.json");
+    let before = std::fs::metadata(&done).unwrap().modified().unwrap();
+    let (ok, _, err) = stvla(&[&base[..], &["--episodes", "0..3", "--out", a_s]].concat());
+    assert!(ok, "{err}");
+    assert_eq!(err.matches("already done").count(), 4, "{err}");
+    assert_eq!(
+        std::fs::metadata(&done).unwrap().modified().unwrap(),
+        before
+    );
+    let resumed = info(&a);
+    assert_eq!(resumed["overall"]["n_episodes"], 6);
+
+    // The same run from scratch with two jobs gives the same numbers.
+    let b = tmp.path().join("b");
+    let (ok, _, err) = stvla(
+        &[
+            &base[..],
+            &[
+                "--episodes",
+                "0..3",
+                "--jobs",
+                "2",
+                "--out",
+                b.to_str().unwrap(),
+            ],
+        ]
+        .concat(),
+    );
+    assert!(ok, "{err}");
+    assert_eq!(outcomes(&info(&b)), outcomes(&resumed));
+
+    // Other settings in the same folder are refused, naming the file.
+    let (ok, _, err) = stvla(&[&base[..], &["--seed", "3", "--out", a_s]].concat());
+    assert!(!ok && err.contains("run.json"), "{err}");
+}
+
+#[test]
+fn checkpoint_eval_writes_videos_and_sweeps_combine() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ck = tmp.path().join("tiny");
+    let (ok, _, err) = stvla(&[
+        "model",
+        "init",
+        "--preset",
+        "tiny",
+        "--out",
+        ck.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let sweep = tmp.path().join("sweep.toml");
+    let out = tmp.path().join("sweep");
+    std::fs::write(
+        &sweep,
+        format!(
+            "out = {out:?}\ntasks = \"carrot\"\nepisodes = \"0\"\nvideo_width = 160\n\
+             [[run]]\nlabel = \"tiny C/15\"\npolicy = {ck:?}\ntraces = \"c\"\nbuffer = 15\n\
+             [[run]]\nlabel = \"scripted\"\npolicy = \"scripted\"\n",
+            out = out.to_str().unwrap(),
+            ck = ck.to_str().unwrap()
+        ),
+    )
+    .unwrap();
+    let (ok, stdout, err) = stvla(&["eval", "sweep", sweep.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    assert!(
+        stdout.contains("| tiny C/15 |") && stdout.contains("| scripted |"),
+        "{stdout}"
+    );
+    let gif = out.join("01_tiny_c_15/episodes/carrot_00/episode.gif");
+    let frames = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(
+        std::fs::File::open(&gif).unwrap(),
+    ))
+    .unwrap();
+    use image::AnimationDecoder;
+    assert_eq!(frames.into_frames().count(), 60);
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("01_tiny_c_15/run.json")).unwrap())
+            .unwrap();
+    assert_eq!(run["traces"], "c");
+    assert_eq!(run["buffer"], 15);
+    assert!(out.join("chart.png").is_file() && out.join("sweep_info.json").is_file());
+
+    // A bad sweep file names itself.
+    std::fs::write(&sweep, "out = 3\n").unwrap();
+    let (ok, _, err) = stvla(&["eval", "sweep", sweep.to_str().unwrap()]);
+    assert!(!ok && err.contains("sweep.toml"), "{err}");
+}
