@@ -160,6 +160,13 @@ fn openpi_client_drives_an_stvla_checkpoint_for_whole_episodes() {
     run_python(&py, "drive_stvla.py", server.port, 60);
 }
 
+#[test]
+fn openpi_client_drives_the_scripted_policy_for_a_whole_episode() {
+    let Some(py) = python() else { return };
+    let server = start_server(&["--policy", "scripted"]);
+    run_python(&py, "drive_scripted.py", server.port, 60);
+}
+
 fn sim_run(policy: &str, out: &Path) -> serde_json::Value {
     let st = Command::new(env!("CARGO_BIN_EXE_stvla"))
         .args([
