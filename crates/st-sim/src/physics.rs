@@ -19,7 +19,8 @@ pub const SUBSTEPS: usize = 100;
 pub const ARM_STIFFNESS: [f64; 6] = [1169.79, 730.0, 808.46, 1229.13, 1272.28, 1056.33];
 /// Arm PD damping (spec).
 pub const ARM_DAMPING: [f64; 6] = [330.0, 180.0, 152.12, 309.62, 201.05, 269.51];
-/// Arm force limits (spec).
+/// Arm force limits (spec); they limit the drive force, which stays near zero for these light
+/// links, so [`World::substep`] never reaches them.
 pub const ARM_FORCE: [f64; 6] = [200.0, 200.0, 100.0, 100.0, 100.0, 100.0];
 /// Gripper PD stiffness, damping, force limit (spec).
 pub const GRIPPER_PD: [f64; 3] = [1000.0, 200.0, 60.0];
@@ -392,9 +393,13 @@ impl World {
     pub fn substep(&mut self, robot: &RobotModel) {
         let dt = 1.0 / SIM_HZ;
         for k in 0..6 {
-            let force = (ARM_STIFFNESS[k] * (self.arm_target[k] - self.arm_q[k]))
-                .clamp(-ARM_FORCE[k], ARM_FORCE[k]);
-            self.arm_q[k] += force / ARM_DAMPING[k] * dt;
+            // A PD drive on a link of negligible inertia (gravity balanced, as ManiSkill's
+            // `balance_passive_force`): the drive force K e - D qdot stays near zero, so the joint
+            // moves at qdot = K e / D. The drive's force limit clamps that force, not K e, so
+            // it never binds here; clamping K e instead made the wrist lag the reference
+            // rollouts 3x and turn during the grasp.
+            let rate = ARM_STIFFNESS[k] / ARM_DAMPING[k];
+            self.arm_q[k] += rate * (self.arm_target[k] - self.arm_q[k]) * dt;
         }
         let a = self.arm_q;
         let q = [a[0], a[1], a[2], a[3], a[4], a[5], 0.0, 0.0];

@@ -41,7 +41,7 @@ fn experts_solve_one_episode_of_every_task() {
     for (task, ep) in [
         (Task::Spoon, 0),
         (Task::Carrot, 0),
-        (Task::Stack, 1),
+        (Task::Stack, 0),
         (Task::Eggplant, 2),
     ] {
         let rec = run_expert(&mut env, task, ep, 0, None).unwrap();

@@ -89,7 +89,14 @@ fn replayed_reference_rollouts_track_the_tcp() {
             let actions = load_actions(&path).unwrap();
             let (_, rec) = replay(&mut env, task, ep, 0, &actions).unwrap();
             let mut errs = Vec::new();
+            let mut joint_errs = Vec::new();
             for (s, r) in rec.steps.iter().zip(reference["steps"].as_array().unwrap()) {
+                // The arm joints too: the TCP position alone misses a lagging wrist rotation.
+                let rq = r["qpos"].as_array().unwrap();
+                let worst = (0..6)
+                    .map(|k| (s.qpos[k] - rq[k].as_f64().unwrap()).abs())
+                    .fold(0.0, f64::max);
+                joint_errs.push(worst);
                 let rt: Vec<f64> = r["tcp_base"]
                     .as_array()
                     .unwrap()
@@ -104,6 +111,12 @@ fn replayed_reference_rollouts_track_the_tcp() {
             }
             let med = common::median(errs);
             medians.push(med);
+            let joint_med = common::median(joint_errs);
+            assert!(
+                joint_med <= 0.05,
+                "{} ep{ep}: median of the worst arm-joint error {joint_med:.3} rad",
+                task.alias()
+            );
             let ref_success = reference["final"]["success"].as_bool().unwrap();
             agree += usize::from(rec.score.success == ref_success);
             n += 1;
