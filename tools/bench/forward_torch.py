@@ -10,6 +10,7 @@
 CPU time (user + sys of the process), minimum over repetitions; DIR is the mid-size
 PaliGemma2-style checkpoint written by `bench_forward write DIR` (same weights on both sides).
 """
+import inspect
 import json
 import os
 import subprocess
@@ -34,7 +35,7 @@ def min_cpu(reps, f):
 
 def inputs(cfg, torch):
     n = (cfg.vision_config.image_size // cfg.vision_config.patch_size) ** 2
-    ids = [cfg.image_token_index] * n + [2, 651, 2004, 611, 573, 14651, 611, 573, 20239, 108]
+    ids = [cfg.image_token_index] * n + [2, 651, 2004, 611, 573, 14651, 611, 573, 10239, 108]
     s = cfg.vision_config.image_size
     px = torch.tensor([((i * 7919) % 1000) / 1000.0 for i in range(3 * s * s)],
                       dtype=torch.float32).reshape(1, 3, s, s)
@@ -75,15 +76,17 @@ def time_layers(reps):
     tc = Gemma2Config(attn_implementation="eager")
     tc._attn_implementation = "eager"
     gl = Gemma2DecoderLayer(tc, 0).eval()
-    rope = Gemma2RotaryEmbedding(dim=256, max_position_embeddings=8192, base=10000.0)
     x = torch.randn(1, 256, 1152)
     h = torch.randn(1, 267, 2304)
     pos = torch.arange(267)[None]
+    kwargs = dict(attention_mask=None, position_ids=pos, cache_position=torch.arange(267))
     with torch.no_grad():
-        cs = rope(h, pos)
+        if "position_embeddings" in inspect.signature(gl.forward).parameters:
+            # transformers >= 4.48 passes the rotary tables in; 4.47 computes them in the layer.
+            rope = Gemma2RotaryEmbedding(dim=256, max_position_embeddings=8192, base=10000.0)
+            kwargs["position_embeddings"] = rope(h, pos)
         sig = min_cpu(reps, lambda: sl(x, None))
-        gem = min_cpu(reps, lambda: gl(h, position_embeddings=cs, attention_mask=None,
-                                       position_ids=pos, cache_position=torch.arange(267)))
+        gem = min_cpu(reps, lambda: gl(h, **kwargs))
     print(json.dumps({"siglip_so400m_layer_cpu_s": sig, "gemma2_2b_layer_t267_cpu_s": gem}))
 
 

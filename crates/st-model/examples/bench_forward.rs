@@ -74,7 +74,7 @@ fn inputs(cfg: &SpatialVlaConfig) -> ModelInputs {
     let dev = Device::Cpu;
     let n = cfg.vision_config.num_patches();
     let mut ids = vec![cfg.image_token_index; n];
-    ids.extend([2u32, 651, 2004, 611, 573, 14651, 611, 573, 20239, 108]);
+    ids.extend([2u32, 651, 2004, 611, 573, 14651, 611, 573, 10239, 108]);
     let t = ids.len();
     let s = cfg.vision_config.image_size;
     let px: Vec<f32> = (0..3 * s * s)
