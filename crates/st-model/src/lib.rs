@@ -19,6 +19,7 @@ pub mod ensemble;
 pub mod error;
 pub mod init;
 pub mod inputs;
+pub mod lora;
 pub mod models;
 pub mod ops;
 pub mod preprocess;

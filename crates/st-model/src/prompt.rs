@@ -50,9 +50,25 @@ pub fn prompt_ids(
     ids
 }
 
+/// Text ids for checkpoints without a `tokenizer.json` (tiny models): each byte `b` of `text`
+/// becomes `3 + b mod (image_token - 3)`, so ids stay clear of pad/eos/bos (0, 1, 2) and of the
+/// `<image>` and action ids. Training and `stvla model act` use the same mapping.
+#[must_use]
+pub fn byte_text_ids(text: &str, image_token: u32) -> Vec<u32> {
+    let span = image_token.saturating_sub(3).max(1);
+    text.bytes().map(|b| 3 + u32::from(b) % span).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn byte_ids_stay_below_the_image_token() {
+        let ids = byte_text_ids("put the spoon on the towel\n", 299);
+        assert!(ids.iter().all(|&i| (3..299).contains(&i)));
+        assert_eq!(ids.len(), 27);
+    }
 
     #[test]
     fn tracevla_sequence_layout() {

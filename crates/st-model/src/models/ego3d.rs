@@ -10,9 +10,10 @@
 //! ST-VLA feeds the traced depth map in place of the raw one.
 
 use candle_core::{DType, Module, Result, Tensor};
-use candle_nn::{Linear, VarBuilder};
+use candle_nn::VarBuilder;
 
-use crate::models::siglip::LayerNorm;
+use crate::lora::{self, Linear};
+use crate::models::siglip::{LayerNorm, LinearVisitor};
 use crate::ops::OpsMode;
 
 /// Back-projects `depth` [B, H, W] (metres) with intrinsics `k` [B, 3, 3] into the per-patch
@@ -121,12 +122,18 @@ impl Ego3dPositionEmbedding {
         let vh = vb.pp("position_embedding_head");
         let feats = in_channels * (2 * n_freqs + 1);
         Ok(Self {
-            lin0: candle_nn::linear(feats, dim, vh.pp(0))?,
+            lin0: lora::linear(feats, dim, vh.pp(0))?,
             norm1: LayerNorm::new(dim, 1e-5, mode, vh.pp(1))?,
-            lin3: candle_nn::linear(dim, dim, vh.pp(3))?,
+            lin3: lora::linear(dim, dim, vh.pp(3))?,
             n_freqs,
             in_channels,
         })
+    }
+
+    /// Visits `position_embedding_head.0` and `.3` with their full names below `prefix`.
+    pub fn for_each_linear(&mut self, prefix: &str, f: &mut LinearVisitor<'_>) -> Result<()> {
+        f(&format!("{prefix}.position_embedding_head.0"), &mut self.lin0)?;
+        f(&format!("{prefix}.position_embedding_head.3"), &mut self.lin3)
     }
 
     /// The sin/cos encoding [B, N, C] -> [B, N, C (2 n_freqs + 1)].

@@ -8,15 +8,18 @@
 //! `model.layers.N.self_attn.q_proj`, `model.norm`, `lm_head`).
 
 use candle_core::{DType, Device, Module, Result, Tensor};
-use candle_nn::{Embedding, Linear, VarBuilder};
+use candle_nn::{Embedding, VarBuilder};
 
 use crate::config::Gemma2Config;
+use crate::lora::{self, Linear};
+use crate::models::siglip::LinearVisitor;
 use crate::ops::{self, OpsMode};
 
-/// Gemma RMSNorm; the stored weight `w` is used as `1 + w`.
+/// Gemma RMSNorm; the stored weight `w` is used as `1 + w` (formed in `forward`, so a trained
+/// variable's updates are seen).
 #[derive(Debug, Clone)]
 pub struct RmsNorm {
-    one_plus_w: Tensor,
+    weight: Tensor,
     eps: f64,
     mode: OpsMode,
 }
@@ -26,7 +29,7 @@ impl RmsNorm {
     pub fn new(dim: usize, eps: f64, mode: OpsMode, vb: VarBuilder) -> Result<Self> {
         let w = vb.get_with_hints(dim, "weight", candle_nn::Init::Const(0.0))?;
         Ok(Self {
-            one_plus_w: (w + 1.0)?,
+            weight: w,
             eps,
             mode,
         })
@@ -35,7 +38,7 @@ impl RmsNorm {
 
 impl Module for RmsNorm {
     fn forward(&self, xs: &Tensor) -> Result<Tensor> {
-        ops::rms_norm(xs, &self.one_plus_w, self.eps, self.mode)
+        ops::rms_norm(xs, &(&self.weight + 1.0)?, self.eps, self.mode)
     }
 }
 
@@ -134,10 +137,10 @@ impl Attention {
         let (nh, nkv) = (cfg.num_attention_heads, cfg.num_key_value_heads);
         let b = cfg.attention_bias;
         Ok(Self {
-            q_proj: candle_nn::linear_b(h, nh * hd, b, vb.pp("q_proj"))?,
-            k_proj: candle_nn::linear_b(h, nkv * hd, b, vb.pp("k_proj"))?,
-            v_proj: candle_nn::linear_b(h, nkv * hd, b, vb.pp("v_proj"))?,
-            o_proj: candle_nn::linear_b(nh * hd, h, b, vb.pp("o_proj"))?,
+            q_proj: lora::linear_b(h, nh * hd, b, vb.pp("q_proj"))?,
+            k_proj: lora::linear_b(h, nkv * hd, b, vb.pp("k_proj"))?,
+            v_proj: lora::linear_b(h, nkv * hd, b, vb.pp("v_proj"))?,
+            o_proj: lora::linear_b(nh * hd, h, b, vb.pp("o_proj"))?,
             heads: nh,
             kv_heads: nkv,
             head_dim: hd,
@@ -145,6 +148,14 @@ impl Attention {
             softcap: cfg.attn_logit_softcapping,
             mode,
         })
+    }
+
+    /// Visits `q_proj`, `k_proj`, `v_proj`, `o_proj` with their full names.
+    pub fn for_each_linear(&mut self, prefix: &str, f: &mut LinearVisitor<'_>) -> Result<()> {
+        f(&format!("{prefix}.q_proj"), &mut self.q_proj)?;
+        f(&format!("{prefix}.k_proj"), &mut self.k_proj)?;
+        f(&format!("{prefix}.v_proj"), &mut self.v_proj)?;
+        f(&format!("{prefix}.o_proj"), &mut self.o_proj)
     }
 
     /// [B, T, hidden] -> [B, T, hidden], appending this call's keys/values to `cache`.
@@ -218,10 +229,17 @@ impl Mlp {
     pub fn new(cfg: &Gemma2Config, vb: VarBuilder) -> Result<Self> {
         let (h, i) = (cfg.hidden_size, cfg.intermediate_size);
         Ok(Self {
-            gate_proj: candle_nn::linear_no_bias(h, i, vb.pp("gate_proj"))?,
-            up_proj: candle_nn::linear_no_bias(h, i, vb.pp("up_proj"))?,
-            down_proj: candle_nn::linear_no_bias(i, h, vb.pp("down_proj"))?,
+            gate_proj: lora::linear_no_bias(h, i, vb.pp("gate_proj"))?,
+            up_proj: lora::linear_no_bias(h, i, vb.pp("up_proj"))?,
+            down_proj: lora::linear_no_bias(i, h, vb.pp("down_proj"))?,
         })
+    }
+
+    /// Visits `gate_proj`, `up_proj`, `down_proj` with their full names.
+    pub fn for_each_linear(&mut self, prefix: &str, f: &mut LinearVisitor<'_>) -> Result<()> {
+        f(&format!("{prefix}.gate_proj"), &mut self.gate_proj)?;
+        f(&format!("{prefix}.up_proj"), &mut self.up_proj)?;
+        f(&format!("{prefix}.down_proj"), &mut self.down_proj)
     }
 }
 
@@ -272,6 +290,13 @@ impl DecoderLayer {
             )?,
             sliding: idx.is_multiple_of(2),
         })
+    }
+
+    /// Visits the layer's linear layers (`self_attn.*`, `mlp.*`).
+    pub fn for_each_linear(&mut self, prefix: &str, f: &mut LinearVisitor<'_>) -> Result<()> {
+        self.self_attn
+            .for_each_linear(&format!("{prefix}.self_attn"), f)?;
+        self.mlp.for_each_linear(&format!("{prefix}.mlp"), f)
     }
 
     /// [B, T, hidden] -> [B, T, hidden].
@@ -334,9 +359,12 @@ impl Gemma2 {
         let norm = RmsNorm::new(cfg.hidden_size, cfg.rms_norm_eps, mode, vm.pp("norm"))?;
         let head_vb = vb.pp("lm_head");
         let lm_head = if cfg.tie_word_embeddings && !head_vb.contains_tensor("weight") {
-            Linear::new(embed_tokens.embeddings().clone(), None)
+            Linear::Plain(candle_nn::Linear::new(
+                embed_tokens.embeddings().clone(),
+                None,
+            ))
         } else {
-            candle_nn::linear_no_bias(cfg.hidden_size, cfg.vocab_size, head_vb)?
+            lora::linear_no_bias(cfg.hidden_size, cfg.vocab_size, head_vb)?
         };
         Ok(Self {
             embed_tokens,
@@ -346,6 +374,15 @@ impl Gemma2 {
             rotary: RotaryEmbedding::new(cfg.head_dim, cfg.rope_theta),
             cfg: cfg.clone(),
         })
+    }
+
+    /// Visits every linear layer (`model.layers.N.*`, then `lm_head`) with its full name below
+    /// `prefix`.
+    pub fn for_each_linear(&mut self, prefix: &str, f: &mut LinearVisitor<'_>) -> Result<()> {
+        for (i, l) in self.layers.iter_mut().enumerate() {
+            l.for_each_linear(&format!("{prefix}.model.layers.{i}"), f)?;
+        }
+        f(&format!("{prefix}.lm_head"), &mut self.lm_head)
     }
 
     /// The configuration.

@@ -6,9 +6,10 @@
 //! (`embeddings.patch_embedding`, `encoder.layers.N.self_attn.q_proj`, `post_layernorm`, ...).
 
 use candle_core::{Module, Result, Tensor, D};
-use candle_nn::{Linear, VarBuilder};
+use candle_nn::VarBuilder;
 
 use crate::config::SiglipVisionConfig;
+use crate::lora::{self, Linear};
 use crate::ops::{self, OpsMode};
 
 /// LayerNorm with weight and bias, on the chosen ops path.
@@ -41,7 +42,8 @@ impl Module for LayerNorm {
 /// Patch embedding (a stride-`patch` convolution, computed as one matmul) plus learned positions.
 #[derive(Debug, Clone)]
 pub struct VisionEmbeddings {
-    /// Conv weight flattened to [hidden, 3*p*p].
+    /// Conv weight [hidden, 3, p, p] (flattened in `forward`, so a trained variable's updates
+    /// are seen).
     patch_w: Tensor,
     patch_b: Tensor,
     position_embedding: Tensor,
@@ -61,7 +63,7 @@ impl VisionEmbeddings {
             .pp("position_embedding")
             .get((cfg.num_patches(), h), "weight")?;
         Ok(Self {
-            patch_w: w.reshape((h, c * p * p))?.t()?.contiguous()?,
+            patch_w: w,
             patch_b,
             position_embedding,
             patch: p,
@@ -87,7 +89,12 @@ impl VisionEmbeddings {
             .permute((0, 2, 4, 1, 3, 5))?
             .contiguous()?
             .reshape((b * s * s, c * p * p))?;
-        let x = x.matmul(&self.patch_w.to_dtype(x.dtype())?)?;
+        let w = self
+            .patch_w
+            .reshape((self.patch_w.dim(0)?, c * p * p))?
+            .t()?
+            .contiguous()?;
+        let x = x.matmul(&w.to_dtype(x.dtype())?)?;
         let x = x.broadcast_add(&self.patch_b)?.reshape((b, s * s, ()))?;
         x.broadcast_add(&self.position_embedding)
     }
@@ -110,14 +117,22 @@ impl Attention {
     pub fn new(cfg: &SiglipVisionConfig, mode: OpsMode, vb: VarBuilder) -> Result<Self> {
         let h = cfg.hidden_size;
         Ok(Self {
-            q_proj: candle_nn::linear(h, h, vb.pp("q_proj"))?,
-            k_proj: candle_nn::linear(h, h, vb.pp("k_proj"))?,
-            v_proj: candle_nn::linear(h, h, vb.pp("v_proj"))?,
-            out_proj: candle_nn::linear(h, h, vb.pp("out_proj"))?,
+            q_proj: lora::linear(h, h, vb.pp("q_proj"))?,
+            k_proj: lora::linear(h, h, vb.pp("k_proj"))?,
+            v_proj: lora::linear(h, h, vb.pp("v_proj"))?,
+            out_proj: lora::linear(h, h, vb.pp("out_proj"))?,
             heads: cfg.num_attention_heads,
             head_dim: h / cfg.num_attention_heads,
             mode,
         })
+    }
+
+    /// Visits `q_proj`, `k_proj`, `v_proj`, `out_proj` with their full names.
+    pub fn for_each_linear(&mut self, prefix: &str, f: &mut LinearVisitor<'_>) -> Result<()> {
+        f(&format!("{prefix}.q_proj"), &mut self.q_proj)?;
+        f(&format!("{prefix}.k_proj"), &mut self.k_proj)?;
+        f(&format!("{prefix}.v_proj"), &mut self.v_proj)?;
+        f(&format!("{prefix}.out_proj"), &mut self.out_proj)
     }
 
     /// [B, N, hidden] -> [B, N, hidden], full attention.
@@ -150,9 +165,15 @@ impl Mlp {
     /// Loads `fc1` and `fc2`.
     pub fn new(cfg: &SiglipVisionConfig, vb: VarBuilder) -> Result<Self> {
         Ok(Self {
-            fc1: candle_nn::linear(cfg.hidden_size, cfg.intermediate_size, vb.pp("fc1"))?,
-            fc2: candle_nn::linear(cfg.intermediate_size, cfg.hidden_size, vb.pp("fc2"))?,
+            fc1: lora::linear(cfg.hidden_size, cfg.intermediate_size, vb.pp("fc1"))?,
+            fc2: lora::linear(cfg.intermediate_size, cfg.hidden_size, vb.pp("fc2"))?,
         })
+    }
+
+    /// Visits `fc1` and `fc2` with their full names.
+    pub fn for_each_linear(&mut self, prefix: &str, f: &mut LinearVisitor<'_>) -> Result<()> {
+        f(&format!("{prefix}.fc1"), &mut self.fc1)?;
+        f(&format!("{prefix}.fc2"), &mut self.fc2)
     }
 }
 
@@ -181,6 +202,13 @@ impl EncoderLayer {
             layer_norm2: LayerNorm::new(h, eps, mode, vb.pp("layer_norm2"))?,
             mlp: Mlp::new(cfg, vb.pp("mlp"))?,
         })
+    }
+
+    /// Visits the layer's linear layers (`self_attn.*`, `mlp.*`).
+    pub fn for_each_linear(&mut self, prefix: &str, f: &mut LinearVisitor<'_>) -> Result<()> {
+        self.self_attn
+            .for_each_linear(&format!("{prefix}.self_attn"), f)?;
+        self.mlp.for_each_linear(&format!("{prefix}.mlp"), f)
     }
 
     /// [B, N, hidden] -> [B, N, hidden].
@@ -219,6 +247,14 @@ impl VisionModel {
         })
     }
 
+    /// Visits every linear layer (`encoder.layers.N.*`) with its full name below `prefix`.
+    pub fn for_each_linear(&mut self, prefix: &str, f: &mut LinearVisitor<'_>) -> Result<()> {
+        for (i, l) in self.layers.iter_mut().enumerate() {
+            l.for_each_linear(&format!("{prefix}.encoder.layers.{i}"), f)?;
+        }
+        Ok(())
+    }
+
     /// Normalised pixels [B, C, H, W] in [-1, 1] -> last hidden state [B, N, hidden].
     pub fn forward(&self, pixel_values: &Tensor) -> Result<Tensor> {
         let mut xs = self.embeddings.forward(pixel_values)?;
@@ -236,6 +272,9 @@ impl VisionModel {
         }
     }
 }
+
+/// A callback over linear layers: `(full module name, layer)`.
+pub type LinearVisitor<'a> = dyn FnMut(&str, &mut Linear) -> Result<()> + 'a;
 
 /// `(x - 0.5) / 0.5`: the normalisation SpatialVLA applies to [0, 1] pixels before SigLIP.
 pub fn normalize_pixels(pixels01: &Tensor) -> Result<Tensor> {

@@ -10,12 +10,13 @@
 //! map is an input.
 
 use candle_core::{DType, Module, Result, Tensor, D};
-use candle_nn::{Embedding, Linear, VarBuilder};
+use candle_nn::{Embedding, VarBuilder};
 
 use crate::config::{ModelKind, SpatialVlaConfig};
+use crate::lora::{self, Linear};
 use crate::models::ego3d::{self, Ego3dPositionEmbedding};
 use crate::models::gemma2::{Gemma2, KvCache, MaskKind};
-use crate::models::siglip::{self, VisionModel};
+use crate::models::siglip::{self, LinearVisitor, VisionModel};
 use crate::ops::OpsMode;
 
 /// Every intermediate of the image path, for parity checks.
@@ -76,7 +77,7 @@ impl SpatialVla {
     pub fn new(cfg: &SpatialVlaConfig, mode: OpsMode, vb: VarBuilder) -> Result<Self> {
         let vcfg = &cfg.vision_config;
         let vision_tower = VisionModel::new(vcfg, mode, vb.pp("vision_tower").pp("vision_model"))?;
-        let projector = candle_nn::linear(
+        let projector = lora::linear(
             vcfg.hidden_size,
             cfg.projection_dim,
             vb.pp("multi_modal_projector").pp("linear"),
@@ -111,6 +112,25 @@ impl SpatialVla {
             spatial_embed_tokens,
             language_model,
         })
+    }
+
+    /// Visits every linear layer with its checkpoint module name (`vision_tower.vision_model.*`,
+    /// `position_embedding_3d.*`, `multi_modal_projector.linear`, `language_model.*`), in that
+    /// fixed order; the callback may replace the layer (LoRA, merging).
+    pub fn for_each_linear(&mut self, f: &mut LinearVisitor<'_>) -> Result<()> {
+        self.vision_tower
+            .for_each_linear("vision_tower.vision_model", f)?;
+        if let Some(pe) = &mut self.position_embedding_3d {
+            pe.for_each_linear("position_embedding_3d", f)?;
+        }
+        f("multi_modal_projector.linear", &mut self.projector)?;
+        self.language_model.for_each_linear("language_model", f)
+    }
+
+    /// The device of the weights.
+    #[must_use]
+    pub fn device(&self) -> candle_core::Device {
+        self.projector.weight().device().clone()
     }
 
     /// The configuration.

@@ -1,0 +1,316 @@
+//! The settings of one training run, saved as the run's `config.json`.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, TrainError};
+
+/// Which parameters are trained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrainMode {
+    /// Every parameter (tiny models from scratch).
+    Full,
+    /// LoRA adapters on the target modules; the base stays frozen.
+    Lora,
+}
+
+/// The training loss.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LossKind {
+    /// Cross-entropy on the suffix tokens (12 action tokens and eos), as SpatialVLA trains.
+    #[default]
+    Ce,
+    /// MSE between the expected normalised action under each slot's predicted bin distribution
+    /// and the target (the paper's wording).
+    Mse,
+}
+
+/// Learning-rate schedule after the warm-up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Schedule {
+    /// Constant learning rate.
+    #[default]
+    Constant,
+    /// Cosine decay to zero at the last step.
+    Cosine,
+}
+
+/// Which Spatial Traces the samples carry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Traces {
+    /// The raw depth (SpatialVLA, "fine-tuned only" baseline).
+    None,
+    /// Variant A (the trace's own observation depth).
+    A,
+    /// Variant B (the previous observation's depth).
+    B,
+    /// Variant C (the nearest object's depth), the paper's choice.
+    C,
+}
+
+impl std::str::FromStr for Traces {
+    type Err = TrainError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "none" => Ok(Self::None),
+            "a" => Ok(Self::A),
+            "b" => Ok(Self::B),
+            "c" => Ok(Self::C),
+            other => Err(TrainError::Config(format!(
+                "traces `{other}`: expected none, a, b or c"
+            ))),
+        }
+    }
+}
+
+/// LoRA settings of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LoraSettings {
+    /// Rank.
+    pub r: usize,
+    /// Alpha (the update is scaled by alpha / r).
+    pub alpha: f64,
+    /// Dropout on the adapter input.
+    pub dropout: f32,
+    /// Gaussian (SpatialVLA's script) instead of Kaiming-uniform `A`.
+    pub gaussian_init: bool,
+}
+
+impl Default for LoraSettings {
+    fn default() -> Self {
+        Self {
+            r: 32,
+            alpha: 32.0,
+            dropout: 0.0,
+            gaussian_init: false,
+        }
+    }
+}
+
+/// Every setting of a run (`RUN/config.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Base checkpoint directory (HF layout); `None` with `preset`.
+    pub base: Option<PathBuf>,
+    /// Model preset (`tiny`) for a random base written into `RUN/base`.
+    pub preset: Option<String>,
+    /// Seed of the random base weights (with `preset`).
+    pub init_seed: u64,
+    /// Episode store.
+    pub data: PathBuf,
+    /// Training episodes drawn from the store (by `seed`); `None` takes every episode not held out.
+    pub episodes: Option<usize>,
+    /// Held-out validation episodes (drawn from the rest by `seed`).
+    pub val_episodes: usize,
+    /// Traces of the samples.
+    pub traces: Traces,
+    /// Observation buffer of the trace pipeline.
+    pub buffer: usize,
+    /// Full training or LoRA.
+    pub mode: TrainMode,
+    /// LoRA settings (used with [`TrainMode::Lora`]).
+    pub lora: LoraSettings,
+    /// Peak learning rate.
+    pub lr: f64,
+    /// Warm-up steps (linear up to `lr`).
+    pub warmup_steps: u64,
+    /// Schedule after the warm-up.
+    pub schedule: Schedule,
+    /// AdamW beta1.
+    pub beta1: f64,
+    /// AdamW beta2.
+    pub beta2: f64,
+    /// AdamW epsilon.
+    pub eps: f64,
+    /// Decoupled weight decay.
+    pub weight_decay: f64,
+    /// Clip the global gradient norm to this (0: no clipping).
+    pub max_grad_norm: f64,
+    /// Epochs over the training samples.
+    pub epochs: usize,
+    /// Samples per micro-batch.
+    pub batch_size: usize,
+    /// Micro-batches per optimizer step.
+    pub grad_accum: usize,
+    /// Seed of the sample order, episode choice, adapter init and dropout.
+    pub seed: u64,
+    /// The loss.
+    pub loss: LossKind,
+    /// Log every this many optimizer steps.
+    pub log_every: u64,
+    /// Write a checkpoint every this many optimizer steps (0: only the final one).
+    pub checkpoint_every: u64,
+    /// Key of the training statistics in the exported `processor_config.json`.
+    pub stats_key: String,
+    /// Folder of the traced-depth cache (`None`: no cache).
+    pub trace_cache: Option<PathBuf>,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            base: None,
+            preset: Some("tiny".into()),
+            init_seed: 0,
+            data: PathBuf::new(),
+            episodes: None,
+            val_episodes: 0,
+            traces: Traces::C,
+            buffer: 30,
+            mode: TrainMode::Full,
+            lora: LoraSettings::default(),
+            lr: 5e-5,
+            warmup_steps: 0,
+            schedule: Schedule::Constant,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.0,
+            max_grad_norm: 1.0,
+            epochs: 2,
+            batch_size: 1,
+            grad_accum: 1,
+            seed: 0,
+            loss: LossKind::Ce,
+            log_every: 1,
+            checkpoint_every: 0,
+            stats_key: "train".into(),
+            trace_cache: None,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Checks every setting, naming the bad one.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(TrainError::Config(m));
+        if self.base.is_some() == self.preset.is_some() {
+            return bad("give exactly one of `base` (a checkpoint dir) and `preset`".into());
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return bad(format!("lr must be a positive number, got {}", self.lr));
+        }
+        for (name, b) in [("beta1", self.beta1), ("beta2", self.beta2)] {
+            if !(0.0..1.0).contains(&b) {
+                return bad(format!("{name} must be in [0, 1), got {b}"));
+            }
+        }
+        if !(self.eps.is_finite() && self.eps > 0.0) {
+            return bad(format!("eps must be positive, got {}", self.eps));
+        }
+        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
+            return bad(format!(
+                "weight_decay must be >= 0, got {}",
+                self.weight_decay
+            ));
+        }
+        if !(self.max_grad_norm.is_finite() && self.max_grad_norm >= 0.0) {
+            return bad(format!(
+                "max_grad_norm must be >= 0, got {}",
+                self.max_grad_norm
+            ));
+        }
+        if self.epochs == 0 || self.batch_size == 0 || self.grad_accum == 0 {
+            return bad(format!(
+                "epochs, batch_size and grad_accum must be at least 1 (got {}, {}, {})",
+                self.epochs, self.batch_size, self.grad_accum
+            ));
+        }
+        if self.log_every == 0 {
+            return bad("log_every must be at least 1".into());
+        }
+        if self.episodes == Some(0) {
+            return bad("episodes must be at least 1".into());
+        }
+        if self.traces != Traces::None && self.buffer < 2 {
+            return bad(format!(
+                "buffer must be at least 2 frames, got {}",
+                self.buffer
+            ));
+        }
+        if self.mode == TrainMode::Lora {
+            self.lora_config().validate()?;
+        }
+        Ok(())
+    }
+
+    /// Samples per optimizer step.
+    #[must_use]
+    pub fn samples_per_step(&self) -> usize {
+        self.batch_size * self.grad_accum
+    }
+
+    /// The LoRA config of the adapters.
+    #[must_use]
+    pub fn lora_config(&self) -> st_model::lora::LoraConfig {
+        let mut c = st_model::lora::LoraConfig::spatialvla(self.lora.r, self.lora.alpha);
+        c.dropout = self.lora.dropout;
+        c.seed = self.seed;
+        if self.lora.gaussian_init {
+            c.init = st_model::lora::LoraInit::Gaussian;
+        }
+        c
+    }
+
+    /// The learning rate of optimizer step `step` (0-based) of `total`.
+    #[must_use]
+    pub fn lr_at(&self, step: u64, total: u64) -> f64 {
+        if step < self.warmup_steps {
+            return self.lr * (step + 1) as f64 / self.warmup_steps as f64;
+        }
+        match self.schedule {
+            Schedule::Constant => self.lr,
+            Schedule::Cosine => {
+                let span = total.saturating_sub(self.warmup_steps).max(1) as f64;
+                let p = ((step - self.warmup_steps) as f64 / span).min(1.0);
+                self.lr * 0.5 * (1.0 + (std::f64::consts::PI * p).cos())
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schedule_warms_up_then_decays() {
+        let c = TrainConfig {
+            lr: 1.0,
+            warmup_steps: 4,
+            schedule: Schedule::Cosine,
+            ..TrainConfig::default()
+        };
+        assert_eq!(c.lr_at(0, 14), 0.25);
+        assert_eq!(c.lr_at(3, 14), 1.0);
+        assert_eq!(c.lr_at(4, 14), 1.0);
+        assert!((c.lr_at(9, 14) - 0.5).abs() < 1e-12);
+        assert!(c.lr_at(13, 14) < 0.03);
+        let k = TrainConfig {
+            lr: 2.0,
+            ..TrainConfig::default()
+        };
+        assert_eq!(k.lr_at(100, 10), 2.0);
+    }
+
+    #[test]
+    fn validation_names_the_setting() {
+        let c = TrainConfig {
+            lr: -1.0,
+            ..TrainConfig::default()
+        };
+        assert!(c.validate().unwrap_err().to_string().contains("lr"));
+        let c = TrainConfig {
+            base: Some("x".into()),
+            ..TrainConfig::default()
+        };
+        assert!(c.validate().unwrap_err().to_string().contains("base"));
+        assert!("d".parse::<Traces>().is_err());
+        assert_eq!("C".parse::<Traces>().unwrap(), Traces::C);
+    }
+}

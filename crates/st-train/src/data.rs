@@ -1,0 +1,316 @@
+//! Training examples: episodes of an [`EpisodeStore`] turned into model inputs and targets.
+//!
+//! Each sample (from `st-data`'s [`SampleIter`], so the Spatial Traces are computed by the same
+//! pipeline as at inference, or from the raw depth with [`Traces::None`]) becomes the prompt
+//! (`N x <image>`, `<bos>`, the lower-cased instruction, `"\n"`), the 12 target action ids of its
+//! chunk (normalised with the training data's q01/q99, encoded on the base's grids) and `<eos>`.
+//! Episodes are split into training and validation by the seed; the statistics are computed
+//! from the training episodes only.
+
+use std::path::Path;
+
+use candle_core::{Device, Tensor};
+use rand::{Rng, SeedableRng};
+use st_data::samples::{SampleConfig, SampleIter, TrainingSample};
+use st_data::stats::{DatasetStats, StatsAccumulator};
+use st_data::targets::build_targets;
+use st_data::EpisodeStore;
+use st_model::action_tokenizer::{normalize, ActionTokenizer};
+use st_model::processor::{ActionStats, ProcessorConfig};
+use st_model::prompt::{prompt_ids, InputMode};
+use st_model::SpatialVlaConfig;
+
+use crate::config::{TrainConfig, Traces};
+use crate::error::{Result, TrainError};
+
+/// One training example, ready for the model.
+#[derive(Debug, Clone)]
+pub struct Example {
+    /// Episode index in the store.
+    pub episode: usize,
+    /// Step of the frame.
+    pub step: usize,
+    /// Pixels [1, 3, S, S] in [0, 1].
+    pub pixel_values: Tensor,
+    /// (Traced) depth [1, S, S] in metres.
+    pub depth: Tensor,
+    /// Prompt, then the 12 action ids, then eos.
+    pub input_ids: Vec<u32>,
+    /// Length of the prompt (the bidirectional prefix).
+    pub prompt_len: usize,
+    /// The 12 target action ids.
+    pub action_ids: Vec<u32>,
+    /// The normalised target actions of the chunk (4 x 7).
+    pub actions: Vec<[f64; 7]>,
+}
+
+/// How instructions become ids.
+#[derive(Debug, Clone)]
+pub enum TextEncoder {
+    /// The checkpoint's `tokenizer.json`.
+    Tokenizer(Box<tokenizers::Tokenizer>),
+    /// No tokenizer (tiny models): [`st_model::prompt::byte_text_ids`].
+    Bytes {
+        /// The model's `<image>` id (text ids stay below it).
+        image_token_index: u32,
+    },
+}
+
+impl TextEncoder {
+    /// Ids of the lower-cased instruction followed by `"\n"` (no bos).
+    pub fn encode(&self, instruction: &str) -> Result<Vec<u32>> {
+        let text = format!("{}\n", instruction.to_lowercase());
+        match self {
+            Self::Tokenizer(t) => Ok(t
+                .encode(text.as_str(), false)
+                .map_err(|e| TrainError::Data(format!("tokenizer on `{instruction}`: {e}")))?
+                .get_ids()
+                .to_vec()),
+            Self::Bytes { image_token_index } => Ok(st_model::prompt::byte_text_ids(
+                &text,
+                *image_token_index,
+            )),
+        }
+    }
+}
+
+/// The examples of a run and what they were made from.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    /// Training examples, in store order (episode, step).
+    pub train: Vec<Example>,
+    /// Validation examples.
+    pub val: Vec<Example>,
+    /// Training episodes (store indices, sorted).
+    pub train_episodes: Vec<usize>,
+    /// Validation episodes (store indices, sorted).
+    pub val_episodes: Vec<usize>,
+    /// Statistics of the training targets (SpatialVLA's shape).
+    pub stats: DatasetStats,
+    /// Intrinsics [1, 3, 3] scaled to the model input.
+    pub intrinsics: Tensor,
+}
+
+/// Splits `0..n` into (train, val) episode lists, both sorted: a seeded shuffle, the first
+/// `val` held out, then `train` (or all the rest).
+pub fn split_episodes(
+    n: usize,
+    train: Option<usize>,
+    val: usize,
+    seed: u64,
+) -> Result<(Vec<usize>, Vec<usize>)> {
+    let want = train.unwrap_or(n.saturating_sub(val));
+    if want == 0 || want + val > n {
+        return Err(TrainError::Data(format!(
+            "the store has {n} episodes; asked for {want} training and {val} validation episodes"
+        )));
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x5350_4c49_5400_0000);
+    let mut all: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        let j = rng.random_range(0..=i);
+        all.swap(i, j);
+    }
+    let mut v = all[..val].to_vec();
+    let mut t = all[val..val + want].to_vec();
+    v.sort_unstable();
+    t.sort_unstable();
+    Ok((t, v))
+}
+
+fn samples_of(
+    store: &EpisodeStore,
+    episodes: &[usize],
+    cfg: &TrainConfig,
+) -> Result<Vec<TrainingSample>> {
+    let mut sc = SampleConfig::default();
+    match cfg.traces {
+        Traces::None => return raw_samples(store, episodes, &sc),
+        Traces::A => sc.traces.depth.variant = st_traces::DepthVariant::A,
+        Traces::B => sc.traces.depth.variant = st_traces::DepthVariant::B,
+        Traces::C => sc.traces.depth.variant = st_traces::DepthVariant::C,
+    }
+    sc.traces.buffer = cfg.buffer;
+    sc.cache_dir.clone_from(&cfg.trace_cache);
+    SampleIter::new(store, episodes.to_vec(), sc)?
+        .map(|s| s.map_err(TrainError::from))
+        .collect()
+}
+
+/// Samples with the untouched depth (no traces), chunked and padded as [`SampleIter`] does.
+fn raw_samples(
+    store: &EpisodeStore,
+    episodes: &[usize],
+    sc: &SampleConfig,
+) -> Result<Vec<TrainingSample>> {
+    let mut out = Vec::new();
+    for &e in episodes {
+        let ep = store.read_episode(e)?;
+        let t = build_targets(&ep.actions(), &ep.states(), &sc.targets)?;
+        let n = t.actions.len();
+        for (i, &frame) in t.frames.iter().enumerate() {
+            let step = &ep.steps[frame];
+            let depth = step.depth.clone().ok_or_else(|| {
+                TrainError::Data(format!(
+                    "episode {e} step {frame} has no depth (SpatialVLA needs a depth map)"
+                ))
+            })?;
+            let (mut actions, mut action_pad) = (Vec::new(), Vec::new());
+            for k in 0..sc.chunk {
+                actions.push(t.actions[(i + k).min(n - 1)]);
+                action_pad.push(i + k >= n);
+            }
+            out.push(TrainingSample {
+                episode: e,
+                step: frame,
+                instruction: ep.instruction.clone(),
+                rgb: step.rgb.clone(),
+                traced_depth: depth,
+                num_traces: 0,
+                actions,
+                action_pad,
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// The intrinsics of `processor` (`key`, else `default`) scaled to an `s` x `s` input, [1, 3, 3].
+pub fn intrinsics_tensor(processor: &ProcessorConfig, key: &str, s: usize) -> Result<Tensor> {
+    let entry = processor
+        .intrinsic_config
+        .get(key)
+        .or_else(|| processor.intrinsic_config.get("default"))
+        .ok_or_else(|| {
+            TrainError::Data(format!(
+                "processor_config.json has no intrinsic_config `{key}` or `default`"
+            ))
+        })?;
+    let k = entry.scaled(s, s);
+    let v: Vec<f32> = k.iter().flatten().map(|&x| x as f32).collect();
+    Ok(Tensor::from_vec(v, (1, 3, 3), &Device::Cpu)?)
+}
+
+/// The q01/q99/mask of `stats` in the model crate's shape.
+#[must_use]
+pub fn action_stats(stats: &DatasetStats) -> ActionStats {
+    ActionStats {
+        q01: stats.action.q01.clone(),
+        q99: stats.action.q99.clone(),
+        mask: Some(stats.action.mask.clone()),
+    }
+}
+
+fn to_examples(
+    samples: Vec<TrainingSample>,
+    model: &SpatialVlaConfig,
+    tok: &ActionTokenizer,
+    stats: &ActionStats,
+    text: &TextEncoder,
+) -> Result<Vec<Example>> {
+    let s = model.vision_config.image_size;
+    let dev = Device::Cpu;
+    let mut out = Vec::with_capacity(samples.len());
+    let mut cached: Option<(String, Vec<u32>)> = None;
+    for smp in samples {
+        let text_ids = match &cached {
+            Some((i, ids)) if *i == smp.instruction => ids.clone(),
+            _ => {
+                let ids = text.encode(&smp.instruction)?;
+                cached = Some((smp.instruction.clone(), ids.clone()));
+                ids
+            }
+        };
+        let mut input_ids = prompt_ids(
+            InputMode::Single,
+            model.image_token_index,
+            model.vision_config.num_patches(),
+            model.bos_token_id,
+            &text_ids,
+        );
+        let prompt_len = input_ids.len();
+        let mut actions = Vec::with_capacity(smp.actions.len());
+        let mut action_ids = Vec::with_capacity(3 * smp.actions.len());
+        for a in &smp.actions {
+            let a64: [f64; 7] = a.map(f64::from);
+            let n = normalize(&a64, stats);
+            action_ids.extend(tok.encode(&n));
+            actions.push(n);
+        }
+        input_ids.extend(&action_ids);
+        input_ids.push(model.eos_token_id);
+        out.push(Example {
+            episode: smp.episode,
+            step: smp.step,
+            pixel_values: st_model::preprocess::rgb_to_pixels(&smp.rgb, s, &dev)?,
+            depth: st_model::preprocess::depth_to_tensor(&smp.traced_depth, s, &dev)?,
+            input_ids,
+            prompt_len,
+            action_ids,
+            actions,
+        });
+    }
+    Ok(out)
+}
+
+/// Loads the store at `cfg.data`, splits it, computes the training statistics and builds the
+/// examples for `model` with `processor`'s grids and intrinsics.
+pub fn load_dataset(
+    cfg: &TrainConfig,
+    model: &SpatialVlaConfig,
+    processor: &ProcessorConfig,
+    text: &TextEncoder,
+) -> Result<Dataset> {
+    let store = EpisodeStore::open(&cfg.data)?;
+    let (train_episodes, val_episodes) =
+        split_episodes(store.len(), cfg.episodes, cfg.val_episodes, cfg.seed)?;
+    let train_s = samples_of(&store, &train_episodes, cfg)?;
+    let val_s = samples_of(&store, &val_episodes, cfg)?;
+    if train_s.is_empty() {
+        return Err(TrainError::Data(format!(
+            "{}: the training episodes {train_episodes:?} give no samples (too short?)",
+            cfg.data.display()
+        )));
+    }
+    let mut acc = StatsAccumulator::new();
+    for &e in &train_episodes {
+        let targets: Vec<[f32; 7]> = train_s
+            .iter()
+            .filter(|s| s.episode == e)
+            .filter_map(|s| s.actions.first().copied())
+            .collect();
+        acc.add_episode(&targets);
+    }
+    let stats = acc.finish(None)?;
+    let astats = action_stats(&stats);
+    let tok = ActionTokenizer::new(&processor.bin_policy, model.action_token_begin_idx);
+    let s = model.vision_config.image_size;
+    Ok(Dataset {
+        train: to_examples(train_s, model, &tok, &astats, text)?,
+        val: to_examples(val_s, model, &tok, &astats, text)?,
+        train_episodes,
+        val_episodes,
+        stats,
+        intrinsics: intrinsics_tensor(processor, &cfg.stats_key, s)?,
+    })
+}
+
+/// Reads `processor_config.json` of a checkpoint dir.
+pub fn read_processor(dir: &Path) -> Result<ProcessorConfig> {
+    Ok(ProcessorConfig::from_file(&dir.join("processor_config.json"))?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn split_is_seeded_disjoint_and_checked() {
+        let (t, v) = split_episodes(10, Some(6), 2, 3).unwrap();
+        assert_eq!((t.len(), v.len()), (6, 2));
+        assert!(t.iter().all(|x| !v.contains(x)));
+        assert_eq!(split_episodes(10, Some(6), 2, 3).unwrap(), (t, v));
+        assert_eq!(split_episodes(10, None, 3, 0).unwrap().0.len(), 7);
+        assert!(split_episodes(3, Some(3), 1, 0).is_err());
+    }
+}

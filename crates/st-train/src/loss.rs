@@ -1,0 +1,191 @@
+//! The training loss on one example (teacher forcing: prompt + target action ids + eos, the
+//! prompt bidirectional, the suffix causal), and the validation measures.
+//!
+//! - [`LossKind::Ce`]: mean cross-entropy over the 13 suffix positions (12 action ids, eos) on
+//!   the full vocabulary, as SpatialVLA trains.
+//! - [`LossKind::Mse`]: for each of the 12 action slots, softmax over that slot's ids only
+//!   (translation, rotation or gripper), the expected normalised value under it (each id's bin
+//!   midpoint, as decoding gives), and the mean squared error to the 4 x 7 target.
+
+use candle_core::{DType, Device, Tensor, D};
+use st_model::action_tokenizer::ActionTokenizer;
+use st_model::models::gemma2::MaskKind;
+use st_model::processor::BinPolicy;
+use st_model::SpatialVla;
+
+use crate::config::LossKind;
+use crate::data::Example;
+use crate::error::{Result, TrainError};
+
+/// The decoded value of every action id, per slot, for the expected-action loss.
+#[derive(Debug, Clone)]
+pub struct SlotTables {
+    begin: usize,
+    n_trans: usize,
+    n_rot: usize,
+    /// [n_trans, 3]: x, y, z of each translation id.
+    trans: Tensor,
+    /// [n_rot, 3]: roll, pitch, yaw of each rotation id.
+    rot: Tensor,
+    tok: ActionTokenizer,
+}
+
+impl SlotTables {
+    /// Tables for the grids `bins` with the first action id `begin`.
+    pub fn new(bins: &BinPolicy, begin: u32) -> Result<Self> {
+        let t = &bins.translation;
+        let r = &bins.rotation;
+        let n = |v: &Vec<f64>| v.len().saturating_sub(1);
+        let n_trans = n(&t.theta_bins) * n(&t.phi_bins) * n(&t.r_bins);
+        let n_rot = n(&r.roll_bins) * n(&r.pitch_bins) * n(&r.yaw_bins);
+        let tok = ActionTokenizer::new(bins, begin);
+        let b = begin as usize;
+        let grip0 = (b + n_trans + n_rot) as u32;
+        let mut tv = Vec::with_capacity(3 * n_trans);
+        for i in 0..n_trans {
+            let (a, _) = tok.decode([(b + i) as u32, (b + n_trans) as u32, grip0]);
+            tv.extend(a[..3].iter().map(|&x| x as f32));
+        }
+        let mut rv = Vec::with_capacity(3 * n_rot);
+        for i in 0..n_rot {
+            let (a, _) = tok.decode([begin, (b + n_trans + i) as u32, grip0]);
+            rv.extend(a[3..6].iter().map(|&x| x as f32));
+        }
+        Ok(Self {
+            begin: b,
+            n_trans,
+            n_rot,
+            trans: Tensor::from_vec(tv, (n_trans, 3), &Device::Cpu)?,
+            rot: Tensor::from_vec(rv, (n_rot, 3), &Device::Cpu)?,
+            tok,
+        })
+    }
+
+    /// The action tokenizer of these grids.
+    #[must_use]
+    pub fn tokenizer(&self) -> &ActionTokenizer {
+        &self.tok
+    }
+}
+
+/// What one example's forward pass gives.
+#[derive(Debug)]
+pub struct ExampleOutput {
+    /// Scalar loss (with its graph).
+    pub loss: Tensor,
+    /// Greedy (teacher-forced) prediction of each of the 12 action ids.
+    pub predicted: Vec<u32>,
+}
+
+/// Suffix logits [n_suffix, V]: the positions `prompt_len - 1 ..` that predict the suffix ids.
+pub fn suffix_logits(model: &SpatialVla, ex: &Example, intrinsics: &Tensor) -> Result<Tensor> {
+    let t = ex.input_ids.len();
+    if ex.prompt_len == 0 || ex.prompt_len >= t {
+        return Err(TrainError::Data(format!(
+            "example (episode {}, step {}): prompt length {} of {t} ids leaves no suffix",
+            ex.episode, ex.step, ex.prompt_len
+        )));
+    }
+    let dev = ex.pixel_values.device();
+    let ids = Tensor::from_vec(ex.input_ids.clone(), (1, t), dev)?;
+    let image = model.image_features(&ex.pixel_values, Some(&ex.depth), Some(intrinsics))?;
+    let embeds = model.input_embeds(&ids, &image.image_features)?;
+    let lm = model.language_model();
+    let mut cache = lm.new_cache();
+    let hidden = lm.forward_embeds(
+        &embeds,
+        1,
+        MaskKind::PrefixLm {
+            prefix_len: ex.prompt_len,
+        },
+        None,
+        &mut cache,
+    )?;
+    let n = t - ex.prompt_len;
+    let h = hidden.narrow(1, ex.prompt_len - 1, n)?;
+    Ok(lm.logits(&h)?.squeeze(0)?.to_dtype(DType::F32)?)
+}
+
+/// Mean cross-entropy of `logits` [N, V] against `targets` (N ids), log-softmax from basic ops.
+pub fn cross_entropy(logits: &Tensor, targets: &[u32]) -> Result<Tensor> {
+    let n = targets.len();
+    let m = logits.max_keepdim(D::Minus1)?.detach();
+    let z = logits.broadcast_sub(&m)?;
+    let lse = z.exp()?.sum_keepdim(D::Minus1)?.log()?;
+    let logp = z.broadcast_sub(&lse)?;
+    let idx = Tensor::from_vec(targets.to_vec(), (n, 1), logits.device())?;
+    Ok(logp.gather(&idx, 1)?.neg()?.mean_all()?)
+}
+
+fn softmax(x: &Tensor) -> Result<Tensor> {
+    Ok(st_model::ops::softmax_last_dim(
+        x,
+        st_model::ops::OpsMode::Differentiable,
+    )?)
+}
+
+/// The expected normalised actions [4, 7] under the predicted distributions of the 12 action
+/// rows of `logits` (rows 0..12 of the suffix).
+pub fn expected_actions(logits: &Tensor, tables: &SlotTables, chunk: usize) -> Result<Tensor> {
+    let dev = logits.device();
+    let rows = |slot: usize| -> Result<Tensor> {
+        let idx: Vec<u32> = (0..chunk).map(|c| (3 * c + slot) as u32).collect();
+        Ok(logits.index_select(&Tensor::new(idx.as_slice(), dev)?, 0)?)
+    };
+    let b = tables.begin;
+    let pt = softmax(&rows(0)?.narrow(1, b, tables.n_trans)?)?;
+    let pr = softmax(&rows(1)?.narrow(1, b + tables.n_trans, tables.n_rot)?)?;
+    let pg = softmax(&rows(2)?.narrow(1, b + tables.n_trans + tables.n_rot, 2)?)?;
+    let xyz = pt.matmul(&tables.trans)?;
+    let rpy = pr.matmul(&tables.rot)?;
+    let g = pg.narrow(1, 1, 1)?;
+    Ok(Tensor::cat(&[&xyz, &rpy, &g], 1)?)
+}
+
+/// Forward pass and loss of one example.
+pub fn example_loss(
+    model: &SpatialVla,
+    ex: &Example,
+    intrinsics: &Tensor,
+    kind: LossKind,
+    tables: &SlotTables,
+) -> Result<ExampleOutput> {
+    let logits = suffix_logits(model, ex, intrinsics)?;
+    let n_act = ex.action_ids.len();
+    let predicted = logits
+        .narrow(0, 0, n_act)?
+        .argmax(D::Minus1)?
+        .to_dtype(DType::U32)?
+        .to_vec1::<u32>()?;
+    let loss = match kind {
+        LossKind::Ce => cross_entropy(&logits, &ex.input_ids[ex.prompt_len..])?,
+        LossKind::Mse => {
+            let chunk = ex.actions.len();
+            let exp = expected_actions(&logits, tables, chunk)?;
+            let tgt: Vec<f32> = ex.actions.iter().flatten().map(|&v| v as f32).collect();
+            let tgt = Tensor::from_vec(tgt, (chunk, 7), logits.device())?;
+            (exp - tgt)?.sqr()?.mean_all()?
+        }
+    };
+    Ok(ExampleOutput { loss, predicted })
+}
+
+/// Token accuracy and mean absolute action error (normalised units) of a prediction.
+pub fn prediction_quality(
+    ex: &Example,
+    predicted: &[u32],
+    tables: &SlotTables,
+) -> Result<(usize, f64)> {
+    let correct = predicted
+        .iter()
+        .zip(&ex.action_ids)
+        .filter(|(a, b)| a == b)
+        .count();
+    let chunk = ex.actions.len();
+    let dec = tables.tokenizer().decode_chunk(predicted, chunk)?;
+    let mut err = 0.0;
+    for (p, t) in dec.actions.iter().zip(&ex.actions) {
+        err += p.iter().zip(t).map(|(a, b)| (a - b).abs()).sum::<f64>();
+    }
+    Ok((correct, err / (7 * chunk) as f64))
+}

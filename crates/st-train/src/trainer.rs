@@ -1,0 +1,644 @@
+//! The training loop and its run directory.
+//!
+//! ```text
+//! RUN/
+//!   config.json            the TrainConfig
+//!   data.json              training/validation episodes, sample counts, training statistics
+//!   base/                  the random base checkpoint (preset runs only)
+//!   metrics.jsonl          one object per logged step: step, epoch, loss, lr, samples_per_s, grad_norm
+//!   val_metrics.jsonl      one object per validation: step, epoch, loss, token_accuracy, action_l1
+//!   loss.png               the loss curve
+//!   checkpoints/step-NNNNNNNN/   trainable tensors (model.safetensors, or the adapter files),
+//!                                optimizer.safetensors, state.json
+//!   checkpoints/latest     name of the newest complete checkpoint
+//!   final/                 the trained tensors (adapter files or model.safetensors)
+//! ```
+//!
+//! The sample order of epoch `e` is a seeded permutation (seed, e), so it is the same for every
+//! model trained with the same seed and data; a checkpoint records the optimizer step, from
+//! which the epoch and the position in its order follow, so a resumed run continues with
+//! exactly the samples, moments and dropout masks it would have seen.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use candle_core::Tensor;
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+use st_model::checkpoint::{read_tensors, write_tensors};
+use st_model::lora::{ADAPTER_CONFIG, ADAPTER_WEIGHTS};
+use st_model::processor::ProcessorConfig;
+use st_model::Checkpoint;
+
+use crate::config::{TrainConfig, TrainMode};
+use crate::data::{load_dataset, Dataset, TextEncoder};
+use crate::error::{Result, TrainError};
+use crate::loss::{example_loss, prediction_quality, SlotTables};
+use crate::model::TrainModel;
+use crate::optim::{clip_grad_norm, AdamW, AdamWParams};
+
+/// One logged optimizer step (a line of `metrics.jsonl`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepMetrics {
+    /// Optimizer steps done (1-based).
+    pub step: u64,
+    /// Epoch of the step (0-based).
+    pub epoch: u64,
+    /// Mean training loss of the step's samples.
+    pub loss: f64,
+    /// Learning rate used.
+    pub lr: f64,
+    /// Training throughput of the step.
+    pub samples_per_s: f64,
+    /// Global gradient norm before clipping.
+    pub grad_norm: f64,
+}
+
+/// One validation (a line of `val_metrics.jsonl`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ValMetrics {
+    /// Optimizer steps done.
+    pub step: u64,
+    /// Epoch just finished (0-based).
+    pub epoch: u64,
+    /// Mean loss.
+    pub loss: f64,
+    /// Fraction of the 12 action ids predicted right (teacher forcing, greedy).
+    pub token_accuracy: f64,
+    /// Mean absolute error of the decoded actions, normalised units.
+    pub action_l1: f64,
+    /// Examples evaluated.
+    pub examples: usize,
+}
+
+/// Split and statistics of a run (`data.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct DataInfo {
+    /// Training episodes.
+    pub train_episodes: Vec<usize>,
+    /// Validation episodes.
+    pub val_episodes: Vec<usize>,
+    /// Training samples.
+    pub train_samples: usize,
+    /// Validation samples.
+    pub val_samples: usize,
+    /// Statistics of the training targets.
+    pub stats: st_data::stats::DatasetStats,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct CheckpointState {
+    step: u64,
+    adam_t: u64,
+    dropout_calls: u64,
+}
+
+/// Runtime switches that are not part of the run's config.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunOptions {
+    /// Draw a progress bar on stderr.
+    pub progress: bool,
+    /// Stop (after a checkpoint) once this many optimizer steps are done in total.
+    pub stop_after: Option<u64>,
+}
+
+/// What a call to [`Trainer::train`] did.
+#[derive(Debug, Clone)]
+pub struct TrainSummary {
+    /// Optimizer steps done in total.
+    pub steps: u64,
+    /// Steps of the whole run.
+    pub total_steps: u64,
+    /// Every logged step of the run so far.
+    pub history: Vec<StepMetrics>,
+    /// The last validation, if any.
+    pub last_val: Option<ValMetrics>,
+    /// Whether the run is complete.
+    pub finished: bool,
+}
+
+/// A training run.
+#[derive(Debug)]
+pub struct Trainer {
+    /// Settings.
+    pub cfg: TrainConfig,
+    /// The run directory.
+    pub run: PathBuf,
+    /// The model and its variables.
+    pub model: TrainModel,
+    /// Training and validation examples.
+    pub data: Dataset,
+    /// Optimizer.
+    pub opt: AdamW,
+    /// Optimizer steps done.
+    pub step: u64,
+    tables: SlotTables,
+    history: Vec<StepMetrics>,
+    val_history: Vec<ValMetrics>,
+    /// The base checkpoint directory.
+    pub base_dir: PathBuf,
+    /// The base's processor config (grids, intrinsics).
+    pub processor: ProcessorConfig,
+}
+
+fn io_err(p: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
+    move |e| TrainError::io(p, e)
+}
+
+fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
+    let mut text = serde_json::to_vec_pretty(v).map_err(|e| TrainError::Json {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    text.push(b'\n');
+    st_core::io::write_atomic(path, &text)?;
+    Ok(())
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    serde_json::from_slice(&bytes).map_err(|e| TrainError::Json {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+fn read_jsonl<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let text = std::fs::read_to_string(path).map_err(io_err(path))?;
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .enumerate()
+        .map(|(i, l)| {
+            serde_json::from_str(l).map_err(|e| TrainError::Json {
+                path: path.to_path_buf(),
+                message: format!("line {}: {e}", i + 1),
+            })
+        })
+        .collect()
+}
+
+fn write_jsonl<T: Serialize>(path: &Path, rows: &[T]) -> Result<()> {
+    let mut text = String::new();
+    for r in rows {
+        text.push_str(&serde_json::to_string(r).map_err(|e| TrainError::Json {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?);
+        text.push('\n');
+    }
+    st_core::io::write_atomic(path, text.as_bytes())?;
+    Ok(())
+}
+
+fn append_jsonl<T: Serialize>(path: &Path, row: &T) -> Result<()> {
+    let line = serde_json::to_string(row).map_err(|e| TrainError::Json {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(io_err(path))?;
+    writeln!(f, "{line}").map_err(io_err(path))
+}
+
+/// The seeded sample order of `epoch` over `n` samples (Fisher-Yates on ChaCha8).
+#[must_use]
+pub fn epoch_order(n: usize, seed: u64, epoch: u64) -> Vec<usize> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
+        seed ^ epoch.wrapping_add(1).wrapping_mul(0xA076_1D64_78BD_642F),
+    );
+    let mut v: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        let j = rng.random_range(0..=i);
+        v.swap(i, j);
+    }
+    v
+}
+
+/// The base checkpoint directory of a run: `cfg.base`, or `RUN/base` (written for a preset
+/// when missing).
+pub fn base_dir(cfg: &TrainConfig, run: &Path) -> Result<PathBuf> {
+    if let Some(b) = &cfg.base {
+        return Ok(b.clone());
+    }
+    let preset = cfg.preset.as_deref().unwrap_or("tiny");
+    let dir = run.join("base");
+    if !dir.join("model.safetensors").exists() {
+        let mcfg = st_model::SpatialVlaConfig::preset(preset)?;
+        st_model::init::write_random_checkpoint(&dir, &mcfg, cfg.init_seed, None)?;
+    }
+    Ok(dir)
+}
+
+/// The text encoder of a checkpoint: its tokenizer, else byte ids.
+pub fn text_encoder(ckpt: &Checkpoint) -> Result<TextEncoder> {
+    if ckpt.tokenizer_path.is_some() {
+        Ok(TextEncoder::Tokenizer(Box::new(ckpt.tokenizer()?)))
+    } else {
+        Ok(TextEncoder::Bytes {
+            image_token_index: ckpt.config.image_token_index,
+        })
+    }
+}
+
+impl Trainer {
+    fn build(cfg: TrainConfig, run: &Path) -> Result<Self> {
+        cfg.validate()?;
+        let base = base_dir(&cfg, run)?;
+        let ckpt = Checkpoint::open(&base)?;
+        let processor = ckpt.processor.clone().ok_or_else(|| TrainError::Run {
+            dir: base.clone(),
+            message: "base checkpoint has no processor_config.json (needed for the grids)".into(),
+        })?;
+        let text = text_encoder(&ckpt)?;
+        let data = load_dataset(&cfg, &ckpt.config, &processor, &text)?;
+        let lora = (cfg.mode == TrainMode::Lora).then(|| cfg.lora_config());
+        let model = TrainModel::from_checkpoint(&ckpt, cfg.mode, lora)?;
+        let opt = AdamW::new(
+            &model.vars,
+            AdamWParams {
+                beta1: cfg.beta1,
+                beta2: cfg.beta2,
+                eps: cfg.eps,
+                weight_decay: cfg.weight_decay,
+            },
+        )?;
+        let tables = SlotTables::new(&processor.bin_policy, ckpt.config.action_token_begin_idx)?;
+        Ok(Self {
+            cfg,
+            run: run.to_path_buf(),
+            model,
+            data,
+            opt,
+            step: 0,
+            tables,
+            history: Vec::new(),
+            val_history: Vec::new(),
+            base_dir: base,
+            processor,
+        })
+    }
+
+    /// Starts a new run in `run` (which must not hold a run yet).
+    pub fn create(cfg: TrainConfig, run: &Path) -> Result<Self> {
+        if run.join("config.json").exists() {
+            return Err(TrainError::Run {
+                dir: run.to_path_buf(),
+                message: "already holds a run (config.json); resume it or pick another --out"
+                    .into(),
+            });
+        }
+        cfg.validate()?;
+        std::fs::create_dir_all(run).map_err(io_err(run))?;
+        write_json(&run.join("config.json"), &cfg)?;
+        let t = Self::build(cfg, run)?;
+        write_json(
+            &run.join("data.json"),
+            &DataInfo {
+                train_episodes: t.data.train_episodes.clone(),
+                val_episodes: t.data.val_episodes.clone(),
+                train_samples: t.data.train.len(),
+                val_samples: t.data.val.len(),
+                stats: t.data.stats.clone(),
+            },
+        )?;
+        Ok(t)
+    }
+
+    /// Reopens the run in `run` at its latest checkpoint (or at the start when it has none).
+    pub fn resume(run: &Path) -> Result<Self> {
+        let cfg: TrainConfig = read_json(&run.join("config.json"))?;
+        let mut t = Self::build(cfg, run)?;
+        if let Some(ck) = latest_checkpoint(run)? {
+            t.load_checkpoint(&ck)?;
+        }
+        let mut hist: Vec<StepMetrics> = read_jsonl(&run.join("metrics.jsonl"))?;
+        hist.retain(|m| m.step <= t.step);
+        write_jsonl(&run.join("metrics.jsonl"), &hist)?;
+        let mut val: Vec<ValMetrics> = read_jsonl(&run.join("val_metrics.jsonl"))?;
+        val.retain(|m| m.step <= t.step);
+        write_jsonl(&run.join("val_metrics.jsonl"), &val)?;
+        t.history = hist;
+        t.val_history = val;
+        Ok(t)
+    }
+
+    /// Optimizer steps per epoch.
+    #[must_use]
+    pub fn steps_per_epoch(&self) -> u64 {
+        self.data.train.len().div_ceil(self.cfg.samples_per_step()) as u64
+    }
+
+    /// Optimizer steps of the whole run.
+    #[must_use]
+    pub fn total_steps(&self) -> u64 {
+        self.steps_per_epoch() * self.cfg.epochs as u64
+    }
+
+    /// The training-sample indices of optimizer step `step` (0-based).
+    #[must_use]
+    pub fn step_samples(&self, step: u64) -> Vec<usize> {
+        let spe = self.steps_per_epoch().max(1);
+        let (epoch, k) = (step / spe, (step % spe) as usize);
+        let order = epoch_order(self.data.train.len(), self.cfg.seed, epoch);
+        let sps = self.cfg.samples_per_step();
+        order[k * sps..((k + 1) * sps).min(order.len())].to_vec()
+    }
+
+    /// Loss and gradients (by variable name) of the mean loss over `samples`.
+    pub fn loss_and_grads(&self, samples: &[usize]) -> Result<(f64, BTreeMap<String, Tensor>)> {
+        let mut acc: BTreeMap<String, Tensor> = BTreeMap::new();
+        let mut total = 0f64;
+        let n = samples.len() as f64;
+        for &i in samples {
+            let ex = self.data.train.get(i).ok_or_else(|| {
+                TrainError::Data(format!("sample {i} out of {}", self.data.train.len()))
+            })?;
+            let out = example_loss(
+                &self.model.model,
+                ex,
+                &self.data.intrinsics,
+                self.cfg.loss,
+                &self.tables,
+            )?;
+            let l = f64::from(out.loss.to_scalar::<f32>()?);
+            total += l;
+            let grads = (out.loss / n)?.backward()?;
+            for (k, var) in &self.model.vars {
+                let g = match grads.get(var.as_tensor()) {
+                    Some(g) => g.clone(),
+                    None => var.zeros_like()?,
+                };
+                let next = match acc.remove(k) {
+                    Some(a) => (a + g)?,
+                    None => g,
+                };
+                acc.insert(k.clone(), next);
+            }
+        }
+        Ok((total / n, acc))
+    }
+
+    /// Evaluates `examples` (no updates): mean loss, token accuracy, action error.
+    pub fn evaluate(&self, examples: &[crate::data::Example]) -> Result<ValMetrics> {
+        self.model.set_training(false);
+        let (mut loss, mut correct, mut tokens, mut l1) = (0f64, 0usize, 0usize, 0f64);
+        for ex in examples {
+            let out = example_loss(
+                &self.model.model,
+                ex,
+                &self.data.intrinsics,
+                self.cfg.loss,
+                &self.tables,
+            )?;
+            loss += f64::from(out.loss.to_scalar::<f32>()?);
+            let (c, e) = prediction_quality(ex, &out.predicted, &self.tables)?;
+            correct += c;
+            tokens += ex.action_ids.len();
+            l1 += e;
+        }
+        let n = examples.len().max(1) as f64;
+        let spe = self.steps_per_epoch().max(1);
+        Ok(ValMetrics {
+            step: self.step,
+            epoch: self.step.saturating_sub(1) / spe,
+            loss: loss / n,
+            token_accuracy: correct as f64 / tokens.max(1) as f64,
+            action_l1: l1 / n,
+            examples: examples.len(),
+        })
+    }
+
+    /// Runs optimizer steps until the run is complete (or `opts.stop_after`).
+    pub fn train(&mut self, opts: RunOptions) -> Result<TrainSummary> {
+        let total = self.total_steps();
+        let spe = self.steps_per_epoch().max(1);
+        let bar = if opts.progress {
+            indicatif::ProgressBar::new(total)
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}<{eta_precise}]",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar.set_position(self.step);
+        let metrics_path = self.run.join("metrics.jsonl");
+        let mut last_val = self.val_history.last().cloned();
+        while self.step < total {
+            if opts.stop_after.is_some_and(|s| self.step >= s) {
+                break;
+            }
+            let t0 = Instant::now();
+            let samples = self.step_samples(self.step);
+            self.model.set_training(true);
+            let (loss, mut grads) = self.loss_and_grads(&samples)?;
+            if !loss.is_finite() {
+                return Err(TrainError::Diverged {
+                    step: self.step + 1,
+                    loss,
+                });
+            }
+            let grad_norm = clip_grad_norm(&mut grads, self.cfg.max_grad_norm)?;
+            let lr = self.cfg.lr_at(self.step, total);
+            self.opt.step(&self.model.vars, &grads, lr)?;
+            let epoch = self.step / spe;
+            self.step += 1;
+            let dt = t0.elapsed().as_secs_f64().max(1e-9);
+            let m = StepMetrics {
+                step: self.step,
+                epoch,
+                loss,
+                lr,
+                samples_per_s: samples.len() as f64 / dt,
+                grad_norm,
+            };
+            if self.step.is_multiple_of(self.cfg.log_every) || self.step == total {
+                append_jsonl(&metrics_path, &m)?;
+                self.history.push(m.clone());
+            }
+            bar.set_position(self.step);
+            bar.set_message(format!(
+                "epoch {epoch} loss {loss:.4} lr {lr:.2e} {:.2} samples/s",
+                m.samples_per_s
+            ));
+            let epoch_end = self.step.is_multiple_of(spe);
+            if epoch_end && !self.data.val.is_empty() {
+                let v = self.evaluate(&self.data.val)?;
+                append_jsonl(&self.run.join("val_metrics.jsonl"), &v)?;
+                self.val_history.push(v.clone());
+                last_val = Some(v);
+            }
+            let periodic = self.cfg.checkpoint_every > 0
+                && self.step.is_multiple_of(self.cfg.checkpoint_every);
+            let stopping = opts.stop_after.is_some_and(|s| self.step >= s);
+            if periodic || stopping || self.step == total {
+                self.save_checkpoint()?;
+            }
+            if epoch_end || periodic {
+                self.write_plot()?;
+            }
+        }
+        bar.finish_and_clear();
+        let finished = self.step >= total;
+        if finished {
+            self.save_final()?;
+            self.write_plot()?;
+        }
+        Ok(TrainSummary {
+            steps: self.step,
+            total_steps: total,
+            history: self.history.clone(),
+            last_val,
+            finished,
+        })
+    }
+
+    fn write_plot(&self) -> Result<()> {
+        let train: Vec<(f64, f64)> = self
+            .history
+            .iter()
+            .map(|m| (m.step as f64, m.loss))
+            .collect();
+        let val: Vec<(f64, f64)> = self
+            .val_history
+            .iter()
+            .map(|m| (m.step as f64, m.loss))
+            .collect();
+        crate::plot::write_loss_png(&self.run.join("loss.png"), &train, &val)
+    }
+
+    /// Writes the trainable tensors into `dir`: the adapter files (LoRA) or `model.safetensors`.
+    pub fn write_trainable(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+        match &self.model.adapters {
+            Some(a) => a.save(dir)?,
+            None => write_tensors(&dir.join("model.safetensors"), &self.model.snapshot()?)?,
+        }
+        Ok(())
+    }
+
+    fn save_checkpoint(&self) -> Result<()> {
+        let root = self.run.join("checkpoints");
+        std::fs::create_dir_all(&root).map_err(io_err(&root))?;
+        let name = format!("step-{:08}", self.step);
+        let tmp = root.join(format!(".tmp-{name}-{}", std::process::id()));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
+        }
+        self.write_trainable(&tmp)?;
+        let mut opt = BTreeMap::new();
+        for (k, m) in &self.opt.m {
+            opt.insert(format!("m.{k}"), m.clone());
+        }
+        for (k, v) in &self.opt.v {
+            opt.insert(format!("v.{k}"), v.clone());
+        }
+        write_tensors(&tmp.join("optimizer.safetensors"), &opt)?;
+        let calls = self
+            .model
+            .adapters
+            .as_ref()
+            .map_or(0, |a| a.state.calls());
+        write_json(
+            &tmp.join("state.json"),
+            &CheckpointState {
+                step: self.step,
+                adam_t: self.opt.t,
+                dropout_calls: calls,
+            },
+        )?;
+        let dst = root.join(&name);
+        if dst.exists() {
+            std::fs::remove_dir_all(&dst).map_err(io_err(&dst))?;
+        }
+        std::fs::rename(&tmp, &dst).map_err(io_err(&dst))?;
+        st_core::io::write_atomic(&root.join("latest"), name.as_bytes())?;
+        Ok(())
+    }
+
+    fn load_checkpoint(&mut self, dir: &Path) -> Result<()> {
+        let st: CheckpointState = read_json(&dir.join("state.json"))?;
+        let dev = candle_core::Device::Cpu;
+        let file = if self.model.adapters.is_some() {
+            dir.join(ADAPTER_WEIGHTS)
+        } else {
+            dir.join("model.safetensors")
+        };
+        let vals: BTreeMap<String, Tensor> = read_tensors(&file, &dev)?.into_iter().collect();
+        self.model.restore(&vals, dir)?;
+        let opt = read_tensors(&dir.join("optimizer.safetensors"), &dev)?;
+        for (k, var) in &self.model.vars {
+            for (prefix, map) in [("m", &mut self.opt.m), ("v", &mut self.opt.v)] {
+                let t = opt.get(&format!("{prefix}.{k}")).ok_or_else(|| TrainError::Run {
+                    dir: dir.to_path_buf(),
+                    message: format!("optimizer.safetensors lacks `{prefix}.{k}`"),
+                })?;
+                if t.dims() != var.dims() {
+                    return Err(TrainError::Run {
+                        dir: dir.to_path_buf(),
+                        message: format!("optimizer `{prefix}.{k}` has shape {:?}", t.dims()),
+                    });
+                }
+                map.insert(k.clone(), t.clone());
+            }
+        }
+        self.opt.t = st.adam_t;
+        self.step = st.step;
+        if let Some(a) = &self.model.adapters {
+            a.state.set_calls(st.dropout_calls);
+        }
+        Ok(())
+    }
+
+    fn save_final(&self) -> Result<()> {
+        let dst = self.run.join("final");
+        let tmp = self.run.join(format!(".tmp-final-{}", std::process::id()));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
+        }
+        self.write_trainable(&tmp)?;
+        if dst.exists() {
+            std::fs::remove_dir_all(&dst).map_err(io_err(&dst))?;
+        }
+        std::fs::rename(&tmp, &dst).map_err(io_err(&dst))
+    }
+}
+
+/// The newest complete checkpoint of a run, if any.
+pub fn latest_checkpoint(run: &Path) -> Result<Option<PathBuf>> {
+    let p = run.join("checkpoints").join("latest");
+    if !p.exists() {
+        return Ok(None);
+    }
+    let name = std::fs::read_to_string(&p).map_err(io_err(&p))?;
+    let dir = run.join("checkpoints").join(name.trim());
+    if !dir.join("state.json").exists() {
+        return Err(TrainError::Run {
+            dir: run.to_path_buf(),
+            message: format!("checkpoints/latest names {} which is incomplete", dir.display()),
+        });
+    }
+    Ok(Some(dir))
+}
+
+/// The folder holding a run's trained tensors: `final/`, else the latest checkpoint.
+pub fn trained_dir(run: &Path) -> Result<PathBuf> {
+    let f = run.join("final");
+    if f.join(ADAPTER_CONFIG).exists() || f.join("model.safetensors").exists() {
+        return Ok(f);
+    }
+    latest_checkpoint(run)?.ok_or_else(|| TrainError::Run {
+        dir: run.to_path_buf(),
+        message: "no final/ and no checkpoint: nothing trained yet".into(),
+    })
+}
