@@ -1,0 +1,152 @@
+//! LoRA fine-tuning of a tiny base: adapters start as the identity, a step leaves the base
+//! bit-identical, every adapter tensor learns, and the merged export gives the same logits.
+
+#![allow(clippy::unwrap_used, reason = "tests")]
+
+mod common;
+
+use std::collections::BTreeMap;
+
+use candle_core::Tensor;
+use common::{max_abs, same_bits, synthetic_store, tiny_config};
+use st_model::lora::{Adapters, Linear};
+use st_model::{Checkpoint, LoadOptions};
+use st_train::config::{LoraSettings, TrainMode};
+use st_train::loss::suffix_logits;
+use st_train::{RunOptions, Trainer};
+
+fn lora_config(data: &std::path::Path) -> st_train::TrainConfig {
+    st_train::TrainConfig {
+        mode: TrainMode::Lora,
+        lora: LoraSettings {
+            r: 4,
+            alpha: 8.0,
+            dropout: 0.0,
+            gaussian_init: false,
+        },
+        lr: 5e-3,
+        ..tiny_config(data)
+    }
+}
+
+fn base_weights(t: &mut Trainer) -> BTreeMap<String, Tensor> {
+    let mut out = BTreeMap::new();
+    t.model
+        .model
+        .for_each_linear(&mut |name: &str, l: &mut Linear| {
+            out.insert(name.to_string(), l.weight().copy()?);
+            if let Some(b) = l.bias() {
+                out.insert(format!("{name}.bias"), b.copy()?);
+            }
+            Ok(())
+        })
+        .unwrap();
+    out
+}
+
+#[test]
+fn fresh_adapters_are_the_identity_and_a_step_keeps_the_base() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("store");
+    synthetic_store(&data, 1, 6);
+    let mut t = Trainer::create(lora_config(&data), &dir.path().join("run")).unwrap();
+    let n_adapted = t.model.vars.len() / 2;
+    // SigLIP 2 layers x 6 + Ego3D 2 + projector 1 + Gemma2 2 layers x 7 = 29 targets.
+    assert_eq!(n_adapted, 29, "{:?}", t.model.vars.keys().collect::<Vec<_>>());
+    assert!(t.model.vars.keys().all(|k| k.starts_with("base_model.model.")));
+    for (k, v) in &t.model.vars {
+        if k.ends_with("lora_B.weight") {
+            let s = v.as_tensor().abs().unwrap().sum_all().unwrap();
+            assert_eq!(s.to_scalar::<f32>().unwrap(), 0.0, "`{k}` does not start at zero");
+        }
+    }
+    // B = 0: the adapted model gives exactly the base model's logits.
+    let ex = t.data.train[0].clone();
+    let adapted = suffix_logits(&t.model.model, &ex, &t.data.intrinsics).unwrap();
+    let ckpt = Checkpoint::open(&t.base_dir).unwrap();
+    let plain = ckpt
+        .load_model(&LoadOptions {
+            mode: st_model::ops::OpsMode::Differentiable,
+            ..LoadOptions::default()
+        })
+        .unwrap();
+    let base = suffix_logits(&plain, &ex, &t.data.intrinsics).unwrap();
+    assert!(same_bits(&adapted, &base), "{}", max_abs(&adapted, &base));
+
+    let before = base_weights(&mut t);
+    let s = t
+        .train(RunOptions {
+            progress: false,
+            stop_after: Some(2),
+        })
+        .unwrap();
+    assert_eq!(s.steps, 2);
+    let after = base_weights(&mut t);
+    assert_eq!(before.len(), after.len());
+    for (k, v) in &before {
+        assert!(same_bits(v, &after[k]), "base tensor `{k}` changed");
+    }
+    // After a step B is non-zero, so every adapter tensor (A too) now gets a gradient.
+    let (_, grads) = t.loss_and_grads(&[0]).unwrap();
+    for (k, g) in &grads {
+        let n = g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!(n > 0.0, "no gradient reaches `{k}`");
+    }
+    let adapted = suffix_logits(&t.model.model, &ex, &t.data.intrinsics).unwrap();
+    assert!(max_abs(&adapted, &base) > 1e-4, "training changed nothing");
+}
+
+#[test]
+fn merged_export_matches_base_plus_adapters_and_loads() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("store");
+    synthetic_store(&data, 1, 6);
+    let run = dir.path().join("run");
+    let mut t = Trainer::create(lora_config(&data), &run).unwrap();
+    let s = t.train(RunOptions::default()).unwrap();
+    assert!(s.finished);
+    assert!(run.join("final/adapter_model.safetensors").exists());
+    let cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("final/adapter_config.json")).unwrap())
+            .unwrap();
+    assert_eq!(cfg["r"], 4);
+    assert_eq!(cfg["lora_alpha"], 8.0);
+    assert_eq!(cfg["peft_type"], "LORA");
+    assert!(cfg["target_modules"].as_array().unwrap().len() > 5);
+
+    let ex = t.data.train[1].clone();
+    let adapted = suffix_logits(&t.model.model, &ex, &t.data.intrinsics).unwrap();
+    // In memory.
+    let mut merged = t.model.model.clone();
+    st_model::lora::merge_into(&mut merged).unwrap();
+    let m = suffix_logits(&merged, &ex, &t.data.intrinsics).unwrap();
+    assert!(max_abs(&adapted, &m) < 1e-5, "{}", max_abs(&adapted, &m));
+    // Through the exported HF-layout checkpoint, loaded for inference (fused ops).
+    let out = dir.path().join("export");
+    st_train::export::export(&run, &out).unwrap();
+    let ck = Checkpoint::open(&out).unwrap();
+    let model = ck.load_model(&LoadOptions::default()).unwrap();
+    let e = suffix_logits(&model, &ex, &t.data.intrinsics).unwrap();
+    assert!(max_abs(&adapted, &e) < 1e-5, "{}", max_abs(&adapted, &e));
+    let proc = ck.processor.unwrap();
+    assert_eq!(proc.statistics.keys().collect::<Vec<_>>(), vec!["train"]);
+    // Saved adapters re-attached to the base give the same logits.
+    let mut again = Checkpoint::open(&t.base_dir)
+        .unwrap()
+        .load_model(&LoadOptions::default())
+        .unwrap();
+    Adapters::load(&mut again, &run.join("final")).unwrap();
+    let r = suffix_logits(&again, &ex, &t.data.intrinsics).unwrap();
+    assert!(max_abs(&adapted, &r) < 1e-6);
+    // Loading adapters onto a model with different widths is an error naming the tensor.
+    let mut other_cfg = st_model::SpatialVlaConfig::tiny();
+    other_cfg.text_config.intermediate_size = 96;
+    let od = dir.path().join("other");
+    st_model::init::write_random_checkpoint(&od, &other_cfg, 0, None).unwrap();
+    let mut other = Checkpoint::open(&od)
+        .unwrap()
+        .load_model(&LoadOptions::default())
+        .unwrap();
+    let err = Adapters::load(&mut other, &run.join("final")).unwrap_err().to_string();
+    assert!(err.contains("lora_") && err.contains("shape"), "{err}");
+}

@@ -1,0 +1,182 @@
+//! Training on tiny models: gradients reach every trainable tensor, over-fitting one episode,
+//! determinism, resume, and throughput sanity.
+
+#![allow(clippy::unwrap_used, reason = "tests")]
+
+mod common;
+
+use common::{same_bits, synthetic_store, tiny_config};
+use st_train::config::{LossKind, Schedule, TrainMode, Traces};
+use st_train::{RunOptions, Trainer};
+
+fn nonzero(t: &candle_core::Tensor) -> bool {
+    t.abs()
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
+        > 0.0
+}
+
+#[test]
+fn every_parameter_of_a_tiny_model_gets_a_gradient() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("store");
+    synthetic_store(&data, 1, 6);
+    for loss in [LossKind::Ce, LossKind::Mse] {
+        let run = dir.path().join(format!("run-{loss:?}"));
+        let cfg = st_train::TrainConfig {
+            loss,
+            ..tiny_config(&data)
+        };
+        let t = Trainer::create(cfg, &run).unwrap();
+        assert!(t.model.vars.len() > 40, "{}", t.model.vars.len());
+        let (l, grads) = t.loss_and_grads(&[0]).unwrap();
+        assert!(l.is_finite() && l > 0.0);
+        let missing: Vec<&String> = grads
+            .iter()
+            .filter(|(_, g)| !nonzero(g))
+            .map(|(k, _)| k)
+            .collect();
+        assert!(
+            missing.is_empty(),
+            "{loss:?}: no gradient reaches {missing:?}"
+        );
+    }
+}
+
+#[test]
+fn a_tiny_model_overfits_one_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("store");
+    synthetic_store(&data, 1, 8);
+    let cfg = st_train::TrainConfig {
+        epochs: 25,
+        lr: 5e-3,
+        batch_size: 2,
+        warmup_steps: 3,
+        max_grad_norm: 0.0,
+        schedule: Schedule::Cosine,
+        ..tiny_config(&data)
+    };
+    let run = dir.path().join("run");
+    let mut t = Trainer::create(cfg, &run).unwrap();
+    let s = t.train(RunOptions::default()).unwrap();
+    assert!(s.finished);
+    let first = s.history.first().unwrap().loss;
+    let last = s.history.last().unwrap().loss;
+    assert!(
+        last < 0.1 * first,
+        "loss fell only from {first} to {last}: {:?}",
+        s.history.iter().map(|m| m.loss).collect::<Vec<_>>()
+    );
+    // The run directory has what a run needs.
+    for f in ["config.json", "data.json", "metrics.jsonl", "loss.png"] {
+        assert!(run.join(f).exists(), "{f}");
+    }
+    assert!(run.join("final/model.safetensors").exists());
+    let lines = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap();
+    let first_line: serde_json::Value =
+        serde_json::from_str(lines.lines().next().unwrap()).unwrap();
+    for k in ["step", "epoch", "loss", "lr", "samples_per_s"] {
+        assert!(first_line.get(k).is_some(), "{k} missing in {first_line}");
+    }
+    // Teacher-forced accuracy on the training episode itself is now high.
+    let v = t.evaluate(&t.data.train.clone()).unwrap();
+    assert!(v.token_accuracy > 0.5, "{v:?}");
+}
+
+#[test]
+fn same_seed_gives_bit_identical_runs_and_resume_reproduces_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("store");
+    synthetic_store(&data, 2, 6);
+    let cfg = st_train::TrainConfig {
+        epochs: 2,
+        mode: TrainMode::Lora,
+        lora: st_train::config::LoraSettings {
+            r: 4,
+            alpha: 8.0,
+            dropout: 0.1,
+            gaussian_init: false,
+        },
+        lr: 1e-2,
+        grad_accum: 2,
+        val_episodes: 1,
+        checkpoint_every: 2,
+        ..tiny_config(&data)
+    };
+    let run_a = dir.path().join("a");
+    let mut a = Trainer::create(cfg.clone(), &run_a).unwrap();
+    let sa = a.train(RunOptions::default()).unwrap();
+    assert_eq!(sa.steps, sa.total_steps);
+    assert!(sa.total_steps >= 4, "{}", sa.total_steps);
+    let run_b = dir.path().join("b");
+    let mut b = Trainer::create(cfg.clone(), &run_b).unwrap();
+    let sb = b.train(RunOptions::default()).unwrap();
+    let la: Vec<u64> = sa.history.iter().map(|m| m.loss.to_bits()).collect();
+    let lb: Vec<u64> = sb.history.iter().map(|m| m.loss.to_bits()).collect();
+    assert_eq!(la, lb, "losses differ between two runs with the same seed");
+    let (wa, wb) = (a.model.snapshot().unwrap(), b.model.snapshot().unwrap());
+    for (k, v) in &wa {
+        assert!(same_bits(v, &wb[k]), "`{k}` differs");
+    }
+    // Interrupted after 3 steps (a checkpoint is written at the stop), then resumed.
+    let run_c = dir.path().join("c");
+    let mut c = Trainer::create(cfg, &run_c).unwrap();
+    let part = c
+        .train(RunOptions {
+            progress: false,
+            stop_after: Some(3),
+        })
+        .unwrap();
+    assert!(!part.finished);
+    assert_eq!(part.steps, 3);
+    drop(c);
+    let mut c = Trainer::resume(&run_c).unwrap();
+    assert_eq!(c.step, 3);
+    let sc = c.train(RunOptions::default()).unwrap();
+    let lc: Vec<u64> = sc.history.iter().map(|m| m.loss.to_bits()).collect();
+    assert_eq!(la, lc, "resumed run's losses differ");
+    let wc = c.model.snapshot().unwrap();
+    for (k, v) in &wa {
+        assert!(same_bits(v, &wc[k]), "`{k}` differs after resume");
+    }
+    assert_eq!(sa.last_val, sc.last_val);
+    assert!(sa.last_val.is_some());
+    // Resuming a finished run does nothing more.
+    let mut d = Trainer::resume(&run_c).unwrap();
+    assert_eq!(d.train(RunOptions::default()).unwrap().steps, sa.total_steps);
+    // A second create in the same folder is refused.
+    let e = Trainer::create(tiny_config(&data), &run_c).unwrap_err();
+    assert!(e.to_string().contains("already holds a run"), "{e}");
+}
+
+#[test]
+fn traced_samples_train_and_bad_settings_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("store");
+    synthetic_store(&data, 1, 8);
+    let cfg = st_train::TrainConfig {
+        traces: Traces::C,
+        buffer: 4,
+        ..tiny_config(&data)
+    };
+    let mut t = Trainer::create(cfg.clone(), &dir.path().join("run")).unwrap();
+    assert_eq!(t.data.train.len(), 6);
+    let s = t.train(RunOptions::default()).unwrap();
+    assert!(s.history.iter().all(|m| m.loss.is_finite()));
+    let bad = st_train::TrainConfig {
+        episodes: Some(5),
+        ..cfg.clone()
+    };
+    let e = Trainer::create(bad, &dir.path().join("run2")).unwrap_err();
+    assert!(e.to_string().contains("1 episodes"), "{e}");
+    let bad = st_train::TrainConfig {
+        batch_size: 0,
+        ..cfg
+    };
+    let e = Trainer::create(bad, &dir.path().join("run3")).unwrap_err();
+    assert!(e.to_string().contains("batch_size"), "{e}");
+}
