@@ -118,7 +118,11 @@ pub fn linear_b(
 }
 
 /// `Linear` without bias.
-pub fn linear_no_bias(in_dim: usize, out_dim: usize, vb: VarBuilder) -> candle_core::Result<Linear> {
+pub fn linear_no_bias(
+    in_dim: usize,
+    out_dim: usize,
+    vb: VarBuilder,
+) -> candle_core::Result<Linear> {
     Ok(candle_nn::linear_no_bias(in_dim, out_dim, vb)?.into())
 }
 
@@ -236,7 +240,10 @@ impl LoraLinear {
     /// `W + (alpha / r) B A` (in the base weight's dtype).
     pub fn merged_weight(&self) -> candle_core::Result<Tensor> {
         let w = self.base.weight();
-        let delta = (self.b.to_dtype(DType::F32)?.matmul(&self.a.to_dtype(DType::F32)?)?
+        let delta = (self
+            .b
+            .to_dtype(DType::F32)?
+            .matmul(&self.a.to_dtype(DType::F32)?)?
             * self.scale)?;
         (w.to_dtype(DType::F32)? + delta)?.to_dtype(w.dtype())
     }
@@ -319,7 +326,10 @@ impl LoraConfig {
             r,
             alpha,
             dropout: 0.0,
-            target_modules: SPATIALVLA_TARGETS.iter().map(|s| (*s).to_string()).collect(),
+            target_modules: SPATIALVLA_TARGETS
+                .iter()
+                .map(|s| (*s).to_string())
+                .collect(),
             init: LoraInit::KaimingUniform,
             seed: 0,
         }
@@ -340,7 +350,9 @@ impl LoraConfig {
     /// Checks rank, alpha and dropout.
     pub fn validate(&self) -> Result<()> {
         if self.r == 0 {
-            return Err(ModelError::Config("LoRA rank `r` must be at least 1".into()));
+            return Err(ModelError::Config(
+                "LoRA rank `r` must be at least 1".into(),
+            ));
         }
         if !self.alpha.is_finite() || self.alpha <= 0.0 {
             return Err(ModelError::Config(format!(
@@ -355,9 +367,7 @@ impl LoraConfig {
             )));
         }
         if self.target_modules.is_empty() {
-            return Err(ModelError::Config(
-                "LoRA `target_modules` is empty".into(),
-            ));
+            return Err(ModelError::Config("LoRA `target_modules` is empty".into()));
         }
         Ok(())
     }
@@ -509,11 +519,10 @@ impl Adapters {
         let dev = model.device();
         let tensors = crate::checkpoint::read_tensors(&dir.join(ADAPTER_WEIGHTS), &dev)?;
         let tensors: BTreeMap<String, Tensor> = tensors.into_iter().collect();
-        Self::attach_with(model, config, Some(&tensors))
-            .map_err(|e| ModelError::Checkpoint {
-                dir: dir.to_path_buf(),
-                message: e.to_string(),
-            })
+        Self::attach_with(model, config, Some(&tensors)).map_err(|e| ModelError::Checkpoint {
+            dir: dir.to_path_buf(),
+            message: e.to_string(),
+        })
     }
 
     /// Writes `adapter_model.safetensors` and `adapter_config.json` into `dir` (created),
@@ -529,8 +538,8 @@ impl Adapters {
             .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
             .collect();
         crate::checkpoint::write_tensors(&dir.join(ADAPTER_WEIGHTS), &tensors)?;
-        let mut v = serde_json::to_value(&self.config)
-            .map_err(|e| ModelError::Config(e.to_string()))?;
+        let mut v =
+            serde_json::to_value(&self.config).map_err(|e| ModelError::Config(e.to_string()))?;
         if let Some(o) = v.as_object_mut() {
             o.insert("peft_type".into(), "LORA".into());
             o.insert("bias".into(), "none".into());

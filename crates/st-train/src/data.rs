@@ -20,7 +20,7 @@ use st_model::processor::{ActionStats, ProcessorConfig};
 use st_model::prompt::{prompt_ids, InputMode};
 use st_model::SpatialVlaConfig;
 
-use crate::config::{TrainConfig, Traces};
+use crate::config::{Traces, TrainConfig};
 use crate::error::{Result, TrainError};
 
 /// One training example, ready for the model.
@@ -66,10 +66,9 @@ impl TextEncoder {
                 .map_err(|e| TrainError::Data(format!("tokenizer on `{instruction}`: {e}")))?
                 .get_ids()
                 .to_vec()),
-            Self::Bytes { image_token_index } => Ok(st_model::prompt::byte_text_ids(
-                &text,
-                *image_token_index,
-            )),
+            Self::Bytes { image_token_index } => {
+                Ok(st_model::prompt::byte_text_ids(&text, *image_token_index))
+            }
         }
     }
 }
@@ -297,7 +296,9 @@ pub fn load_dataset(
 
 /// Reads `processor_config.json` of a checkpoint dir.
 pub fn read_processor(dir: &Path) -> Result<ProcessorConfig> {
-    Ok(ProcessorConfig::from_file(&dir.join("processor_config.json"))?)
+    Ok(ProcessorConfig::from_file(
+        &dir.join("processor_config.json"),
+    )?)
 }
 
 #[cfg(test)]

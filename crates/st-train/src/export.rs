@@ -61,22 +61,21 @@ pub fn export(run: &Path, out: &Path) -> Result<()> {
             ckpt.store.load(name, stored_dtype(&e.dtype), &dev)?,
         );
     }
-    let replace = |tensors: &mut BTreeMap<String, Tensor>,
-                   new: BTreeMap<String, Tensor>|
-     -> Result<()> {
-        for (k, v) in new {
-            let stored = st_model::checkpoint::resolve_name(&ckpt.store.entries, &k)
-                .map(|(s, e)| (s.clone(), stored_dtype(&e.dtype)));
-            let Some((name, dt)) = stored else {
-                return Err(TrainError::Run {
-                    dir: trained.clone(),
-                    message: format!("trained tensor `{k}` is not in the base checkpoint"),
-                });
-            };
-            tensors.insert(name, v.to_dtype(dt)?);
-        }
-        Ok(())
-    };
+    let replace =
+        |tensors: &mut BTreeMap<String, Tensor>, new: BTreeMap<String, Tensor>| -> Result<()> {
+            for (k, v) in new {
+                let stored = st_model::checkpoint::resolve_name(&ckpt.store.entries, &k)
+                    .map(|(s, e)| (s.clone(), stored_dtype(&e.dtype)));
+                let Some((name, dt)) = stored else {
+                    return Err(TrainError::Run {
+                        dir: trained.clone(),
+                        message: format!("trained tensor `{k}` is not in the base checkpoint"),
+                    });
+                };
+                tensors.insert(name, v.to_dtype(dt)?);
+            }
+            Ok(())
+        };
     if trained.join(ADAPTER_CONFIG).exists() {
         let mut model = ckpt.load_model(&LoadOptions::default())?;
         Adapters::load(&mut model, &trained)?;

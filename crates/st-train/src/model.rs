@@ -42,9 +42,8 @@ impl TrainModel {
         match mode {
             TrainMode::Lora => {
                 let mut model = ckpt.load_model(&opts)?;
-                let cfg = lora.ok_or_else(|| {
-                    TrainError::Config("LoRA mode needs LoRA settings".into())
-                })?;
+                let cfg =
+                    lora.ok_or_else(|| TrainError::Config("LoRA mode needs LoRA settings".into()))?;
                 let adapters = Adapters::attach(&mut model, cfg)?;
                 Ok(Self {
                     model,

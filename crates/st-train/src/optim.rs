@@ -42,12 +42,7 @@ impl AdamW {
             m.insert(k.clone(), var.zeros_like()?);
             v.insert(k.clone(), var.zeros_like()?);
         }
-        Ok(Self {
-            params,
-            t: 0,
-            m,
-            v,
-        })
+        Ok(Self { params, t: 0, m, v })
     }
 
     /// One update with learning rate `lr` and gradients `grads` (by variable name).

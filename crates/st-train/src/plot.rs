@@ -133,7 +133,9 @@ mod tests {
 
     #[test]
     fn draws_the_curve_inside_the_frame() {
-        let pts: Vec<(f64, f64)> = (0..50).map(|i| (f64::from(i), 5.0 / (1.0 + f64::from(i)))).collect();
+        let pts: Vec<(f64, f64)> = (0..50)
+            .map(|i| (f64::from(i), 5.0 / (1.0 + f64::from(i))))
+            .collect();
         let img = loss_chart(&pts, &[(25.0, 1.0)]);
         let blue = img.pixels().filter(|p| p.0 == [31, 119, 180]).count();
         let red = img.pixels().filter(|p| p.0 == [214, 39, 40]).count();

@@ -6,7 +6,8 @@
 //!   data.json              training/validation episodes, sample counts, training statistics
 //!   base/                  the random base checkpoint (preset runs only)
 //!   metrics.jsonl          one object per logged step: step, epoch, loss, lr, samples_per_s, grad_norm
-//!   val_metrics.jsonl      one object per validation: step, epoch, loss, token_accuracy, action_l1
+//!   val_metrics.jsonl      one object per validation (step 0: untrained, then every epoch):
+//!                          step, epoch, loss, token_accuracy, action_l1
 //!   loss.png               the loss curve
 //!   checkpoints/step-NNNNNNNN/   trainable tensors (model.safetensors, or the adapter files),
 //!                                optimizer.safetensors, state.json
@@ -297,8 +298,9 @@ impl Trainer {
         }
         cfg.validate()?;
         std::fs::create_dir_all(run).map_err(io_err(run))?;
-        write_json(&run.join("config.json"), &cfg)?;
         let t = Self::build(cfg, run)?;
+        // Written once the data and model are ready, so a failed start leaves no half run.
+        write_json(&run.join("config.json"), &t.cfg)?;
         write_json(
             &run.join("data.json"),
             &DataInfo {
@@ -433,6 +435,15 @@ impl Trainer {
         );
         bar.set_position(self.step);
         let metrics_path = self.run.join("metrics.jsonl");
+        if self.step == 0 && self.val_history.is_empty() && !self.data.val.is_empty() {
+            // The untrained model's validation, as the baseline at step 0.
+            let v = self.evaluate(&self.data.val)?;
+            write_jsonl(
+                &self.run.join("val_metrics.jsonl"),
+                std::slice::from_ref(&v),
+            )?;
+            self.val_history.push(v);
+        }
         let mut last_val = self.val_history.last().cloned();
         while self.step < total {
             if opts.stop_after.is_some_and(|s| self.step >= s) {
@@ -544,11 +555,7 @@ impl Trainer {
             opt.insert(format!("v.{k}"), v.clone());
         }
         write_tensors(&tmp.join("optimizer.safetensors"), &opt)?;
-        let calls = self
-            .model
-            .adapters
-            .as_ref()
-            .map_or(0, |a| a.state.calls());
+        let calls = self.model.adapters.as_ref().map_or(0, |a| a.state.calls());
         write_json(
             &tmp.join("state.json"),
             &CheckpointState {
@@ -579,10 +586,12 @@ impl Trainer {
         let opt = read_tensors(&dir.join("optimizer.safetensors"), &dev)?;
         for (k, var) in &self.model.vars {
             for (prefix, map) in [("m", &mut self.opt.m), ("v", &mut self.opt.v)] {
-                let t = opt.get(&format!("{prefix}.{k}")).ok_or_else(|| TrainError::Run {
-                    dir: dir.to_path_buf(),
-                    message: format!("optimizer.safetensors lacks `{prefix}.{k}`"),
-                })?;
+                let t = opt
+                    .get(&format!("{prefix}.{k}"))
+                    .ok_or_else(|| TrainError::Run {
+                        dir: dir.to_path_buf(),
+                        message: format!("optimizer.safetensors lacks `{prefix}.{k}`"),
+                    })?;
                 if t.dims() != var.dims() {
                     return Err(TrainError::Run {
                         dir: dir.to_path_buf(),
@@ -625,7 +634,10 @@ pub fn latest_checkpoint(run: &Path) -> Result<Option<PathBuf>> {
     if !dir.join("state.json").exists() {
         return Err(TrainError::Run {
             dir: run.to_path_buf(),
-            message: format!("checkpoints/latest names {} which is incomplete", dir.display()),
+            message: format!(
+                "checkpoints/latest names {} which is incomplete",
+                dir.display()
+            ),
         });
     }
     Ok(Some(dir))

@@ -52,12 +52,25 @@ fn fresh_adapters_are_the_identity_and_a_step_keeps_the_base() {
     let mut t = Trainer::create(lora_config(&data), &dir.path().join("run")).unwrap();
     let n_adapted = t.model.vars.len() / 2;
     // SigLIP 2 layers x 6 + Ego3D 2 + projector 1 + Gemma2 2 layers x 7 = 29 targets.
-    assert_eq!(n_adapted, 29, "{:?}", t.model.vars.keys().collect::<Vec<_>>());
-    assert!(t.model.vars.keys().all(|k| k.starts_with("base_model.model.")));
+    assert_eq!(
+        n_adapted,
+        29,
+        "{:?}",
+        t.model.vars.keys().collect::<Vec<_>>()
+    );
+    assert!(t
+        .model
+        .vars
+        .keys()
+        .all(|k| k.starts_with("base_model.model.")));
     for (k, v) in &t.model.vars {
         if k.ends_with("lora_B.weight") {
             let s = v.as_tensor().abs().unwrap().sum_all().unwrap();
-            assert_eq!(s.to_scalar::<f32>().unwrap(), 0.0, "`{k}` does not start at zero");
+            assert_eq!(
+                s.to_scalar::<f32>().unwrap(),
+                0.0,
+                "`{k}` does not start at zero"
+            );
         }
     }
     // B = 0: the adapted model gives exactly the base model's logits.
@@ -89,7 +102,13 @@ fn fresh_adapters_are_the_identity_and_a_step_keeps_the_base() {
     // After a step B is non-zero, so every adapter tensor (A too) now gets a gradient.
     let (_, grads) = t.loss_and_grads(&[0]).unwrap();
     for (k, g) in &grads {
-        let n = g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+        let n = g
+            .abs()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         assert!(n > 0.0, "no gradient reaches `{k}`");
     }
     let adapted = suffix_logits(&t.model.model, &ex, &t.data.intrinsics).unwrap();
@@ -147,6 +166,8 @@ fn merged_export_matches_base_plus_adapters_and_loads() {
         .unwrap()
         .load_model(&LoadOptions::default())
         .unwrap();
-    let err = Adapters::load(&mut other, &run.join("final")).unwrap_err().to_string();
+    let err = Adapters::load(&mut other, &run.join("final"))
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("lora_") && err.contains("shape"), "{err}");
 }

@@ -6,7 +6,7 @@
 mod common;
 
 use common::{same_bits, synthetic_store, tiny_config};
-use st_train::config::{LossKind, Schedule, TrainMode, Traces};
+use st_train::config::{LossKind, Schedule, Traces, TrainMode};
 use st_train::{RunOptions, Trainer};
 
 fn nonzero(t: &candle_core::Tensor) -> bool {
@@ -147,7 +147,10 @@ fn same_seed_gives_bit_identical_runs_and_resume_reproduces_them() {
     assert!(sa.last_val.is_some());
     // Resuming a finished run does nothing more.
     let mut d = Trainer::resume(&run_c).unwrap();
-    assert_eq!(d.train(RunOptions::default()).unwrap().steps, sa.total_steps);
+    assert_eq!(
+        d.train(RunOptions::default()).unwrap().steps,
+        sa.total_steps
+    );
     // A second create in the same folder is refused.
     let e = Trainer::create(tiny_config(&data), &run_c).unwrap_err();
     assert!(e.to_string().contains("already holds a run"), "{e}");

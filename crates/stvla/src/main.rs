@@ -4,7 +4,7 @@ mod commands;
 
 use clap::{Parser, Subcommand};
 
-/// Spatial Traces for VLA policies: tracking, traced depth, simulation, data, models.
+/// Spatial Traces for VLA policies: tracking, traced depth, simulation, data, models, training.
 #[derive(Parser, Debug)]
 #[command(name = "stvla", version, about, long_about = None)]
 struct Cli {
@@ -26,6 +26,8 @@ enum Command {
     Model(commands::model::Args),
     /// Serve a policy over openpi's websocket protocol.
     Serve(commands::serve::Args),
+    /// Train: LoRA fine-tuning or tiny models from scratch; resume; export.
+    Train(commands::train::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -37,6 +39,7 @@ fn main() -> std::process::ExitCode {
         Command::Data(a) => commands::data::run(a),
         Command::Model(a) => commands::model::run(a),
         Command::Serve(a) => commands::serve::run(a),
+        Command::Train(a) => commands::train::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

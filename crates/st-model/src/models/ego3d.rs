@@ -132,8 +132,14 @@ impl Ego3dPositionEmbedding {
 
     /// Visits `position_embedding_head.0` and `.3` with their full names below `prefix`.
     pub fn for_each_linear(&mut self, prefix: &str, f: &mut LinearVisitor<'_>) -> Result<()> {
-        f(&format!("{prefix}.position_embedding_head.0"), &mut self.lin0)?;
-        f(&format!("{prefix}.position_embedding_head.3"), &mut self.lin3)
+        f(
+            &format!("{prefix}.position_embedding_head.0"),
+            &mut self.lin0,
+        )?;
+        f(
+            &format!("{prefix}.position_embedding_head.3"),
+            &mut self.lin3,
+        )
     }
 
     /// The sin/cos encoding [B, N, C] -> [B, N, C (2 n_freqs + 1)].

@@ -8,7 +8,7 @@ use std::path::Path;
 use st_core::episode::{Episode, EpisodeMeta, Step};
 use st_core::{Action, DepthMap, Rgb8Image};
 use st_data::EpisodeStore;
-use st_train::config::{TrainConfig, TrainMode, Traces};
+use st_train::config::{Traces, TrainConfig, TrainMode};
 
 /// Writes `episodes` episodes of `steps` steps (64 x 48 frames with depth) into `dir`.
 pub fn synthetic_store(dir: &Path, episodes: usize, steps: usize) {

@@ -6,3 +6,4 @@ pub mod serve;
 pub mod sim;
 pub mod trace;
 pub mod track;
+pub mod train;

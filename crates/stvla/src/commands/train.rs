@@ -1,0 +1,259 @@
+//! `stvla train`: LoRA fine-tuning of a checkpoint or full training of a tiny preset on an
+//! episode store, `stvla train resume RUN`, and `stvla train export RUN --out DIR`.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context};
+use st_train::config::{LoraSettings, LossKind, Schedule, Traces, TrainConfig, TrainMode};
+use st_train::{RunOptions, Trainer};
+
+/// Arguments of `stvla train`.
+#[derive(clap::Args, Debug)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct Args {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(clap::Subcommand, Debug)]
+enum Command {
+    /// Continue a run from its latest checkpoint (same data order, same result).
+    Resume {
+        /// The run directory.
+        run: PathBuf,
+        /// No progress bar.
+        #[arg(long)]
+        no_progress: bool,
+    },
+    /// Write a trained run as an HF-layout checkpoint directory (LoRA merged) that `stvla model`
+    /// and `stvla serve` load.
+    Export {
+        /// The run directory.
+        run: PathBuf,
+        /// Output checkpoint directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    /// Base checkpoint directory (HF layout) to fine-tune (LoRA by default).
+    #[arg(long, conflicts_with = "preset")]
+    base: Option<PathBuf>,
+    /// Train a random model of this preset (tiny) from scratch (all parameters by default).
+    #[arg(long)]
+    preset: Option<String>,
+    /// Seed of the preset's random weights.
+    #[arg(long, default_value_t = 0)]
+    init_seed: u64,
+    /// Episode store to train on.
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Training episodes drawn from the store by --seed (default: all not held out).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Held-out validation episodes (token accuracy and action error after each epoch).
+    #[arg(long, default_value_t = 0)]
+    val_episodes: usize,
+    /// Spatial Traces in the depth: none, a, b or c.
+    #[arg(long, default_value = "c")]
+    traces: String,
+    /// Observation buffer of the trace pipeline (frames).
+    #[arg(long, default_value_t = 30)]
+    buffer: usize,
+    /// What to train: full or lora (default: lora with --base, full with --preset).
+    #[arg(long)]
+    mode: Option<String>,
+    /// LoRA rank.
+    #[arg(long, default_value_t = 32)]
+    lora_rank: usize,
+    /// LoRA alpha (update scaled by alpha / rank).
+    #[arg(long, default_value_t = 32.0)]
+    lora_alpha: f64,
+    /// LoRA dropout.
+    #[arg(long, default_value_t = 0.0)]
+    lora_dropout: f32,
+    /// Gaussian LoRA A init (SpatialVLA's script) instead of Kaiming-uniform.
+    #[arg(long)]
+    lora_gaussian: bool,
+    /// Peak learning rate.
+    #[arg(long, default_value_t = 5e-5)]
+    lr: f64,
+    /// Linear warm-up steps.
+    #[arg(long, default_value_t = 0)]
+    warmup_steps: u64,
+    /// Schedule after the warm-up: constant or cosine.
+    #[arg(long, default_value = "constant")]
+    schedule: String,
+    /// AdamW weight decay.
+    #[arg(long, default_value_t = 0.0)]
+    weight_decay: f64,
+    /// AdamW beta1.
+    #[arg(long, default_value_t = 0.9)]
+    beta1: f64,
+    /// AdamW beta2.
+    #[arg(long, default_value_t = 0.999)]
+    beta2: f64,
+    /// AdamW epsilon.
+    #[arg(long, default_value_t = 1e-8)]
+    eps: f64,
+    /// Clip the global gradient norm (0: off).
+    #[arg(long, default_value_t = 1.0)]
+    max_grad_norm: f64,
+    /// Epochs.
+    #[arg(long, default_value_t = 2)]
+    epochs: usize,
+    /// Samples per micro-batch.
+    #[arg(long, default_value_t = 1)]
+    batch_size: usize,
+    /// Micro-batches per optimizer step.
+    #[arg(long, default_value_t = 1)]
+    grad_accum: usize,
+    /// Seed of the episode split, sample order, adapter init and dropout.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Loss: ce (cross-entropy on the action tokens) or mse (expected action).
+    #[arg(long, default_value = "ce")]
+    loss: String,
+    /// Log every N optimizer steps.
+    #[arg(long, default_value_t = 1)]
+    log_every: u64,
+    /// Checkpoint every N optimizer steps (0: only at the end).
+    #[arg(long, default_value_t = 0)]
+    checkpoint_every: u64,
+    /// Statistics key written into the exported processor_config.json.
+    #[arg(long, default_value = "train")]
+    stats_key: String,
+    /// Folder caching traced depth maps between runs.
+    #[arg(long)]
+    trace_cache: Option<PathBuf>,
+    /// Run directory (created).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    no_progress: bool,
+}
+
+impl RunArgs {
+    fn config(&self) -> anyhow::Result<TrainConfig> {
+        let Some(data) = self.data.clone() else {
+            bail!("--data STORE is required (or use `stvla train resume RUN`)");
+        };
+        if self.base.is_none() && self.preset.is_none() {
+            bail!("give --base DIR (fine-tune a checkpoint) or --preset tiny (train from scratch)");
+        }
+        let mode = match self.mode.as_deref() {
+            None if self.base.is_some() => TrainMode::Lora,
+            None => TrainMode::Full,
+            Some("full") => TrainMode::Full,
+            Some("lora") => TrainMode::Lora,
+            Some(m) => bail!("--mode `{m}`: expected full or lora"),
+        };
+        let schedule = match self.schedule.as_str() {
+            "constant" => Schedule::Constant,
+            "cosine" => Schedule::Cosine,
+            s => bail!("--schedule `{s}`: expected constant or cosine"),
+        };
+        let loss = match self.loss.as_str() {
+            "ce" => LossKind::Ce,
+            "mse" => LossKind::Mse,
+            s => bail!("--loss `{s}`: expected ce or mse"),
+        };
+        let traces: Traces = self.traces.parse()?;
+        Ok(TrainConfig {
+            base: self.base.clone(),
+            preset: self.preset.clone(),
+            init_seed: self.init_seed,
+            data,
+            episodes: self.episodes,
+            val_episodes: self.val_episodes,
+            traces,
+            buffer: self.buffer,
+            mode,
+            lora: LoraSettings {
+                r: self.lora_rank,
+                alpha: self.lora_alpha,
+                dropout: self.lora_dropout,
+                gaussian_init: self.lora_gaussian,
+            },
+            lr: self.lr,
+            warmup_steps: self.warmup_steps,
+            schedule,
+            beta1: self.beta1,
+            beta2: self.beta2,
+            eps: self.eps,
+            weight_decay: self.weight_decay,
+            max_grad_norm: self.max_grad_norm,
+            epochs: self.epochs,
+            batch_size: self.batch_size,
+            grad_accum: self.grad_accum,
+            seed: self.seed,
+            loss,
+            log_every: self.log_every,
+            checkpoint_every: self.checkpoint_every,
+            stats_key: self.stats_key.clone(),
+            trace_cache: self.trace_cache.clone(),
+        })
+    }
+}
+
+fn report(t: &Trainer, s: &st_train::trainer::TrainSummary) {
+    let first = s.history.first().map_or(f64::NAN, |m| m.loss);
+    let last = s.history.last().map_or(f64::NAN, |m| m.loss);
+    let sps: Vec<f64> = s.history.iter().map(|m| m.samples_per_s).collect();
+    let mean_sps = sps.iter().sum::<f64>() / sps.len().max(1) as f64;
+    println!(
+        "{} {}/{} steps ({} training samples, {} trainable parameters): loss {first:.4} -> \
+         {last:.4}, {mean_sps:.2} samples/s",
+        if s.finished { "finished" } else { "stopped at" },
+        s.steps,
+        s.total_steps,
+        t.data.train.len(),
+        t.model.trainable_params()
+    );
+    if let Some(v) = &s.last_val {
+        println!(
+            "validation ({} samples): loss {:.4}, token accuracy {:.3}, action L1 {:.4}",
+            v.examples, v.loss, v.token_accuracy, v.action_l1
+        );
+    }
+    println!("run: {}", t.run.display());
+}
+
+/// Runs `stvla train`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.command {
+        Some(Command::Export { run, out }) => {
+            st_train::export::export(&run, &out)
+                .with_context(|| format!("exporting {}", run.display()))?;
+            println!("exported {} to {}", run.display(), out.display());
+            Ok(())
+        }
+        Some(Command::Resume { run, no_progress }) => {
+            let mut t = Trainer::resume(&run)?;
+            let s = t.train(RunOptions {
+                progress: !no_progress,
+                stop_after: None,
+            })?;
+            report(&t, &s);
+            Ok(())
+        }
+        None => {
+            let cfg = args.run.config()?;
+            let Some(out) = args.run.out.clone() else {
+                bail!("--out RUN is required");
+            };
+            let mut t = Trainer::create(cfg, &out)?;
+            let s = t.train(RunOptions {
+                progress: !args.run.no_progress,
+                stop_after: None,
+            })?;
+            report(&t, &s);
+            Ok(())
+        }
+    }
+}

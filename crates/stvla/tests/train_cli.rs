@@ -1,0 +1,187 @@
+//! `stvla train`, `stvla train resume` and `stvla train export` end to end: a tiny model trained
+//! on recorded simulator episodes beats the untrained one on a held-out episode, the export
+//! loads in `stvla model act`, and bad arguments give clear errors.
+
+#![allow(
+    clippy::unwrap_used,
+    reason = "integration-test helpers panic on failure"
+)]
+
+use std::path::Path;
+use std::process::Command;
+
+fn stvla(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_stvla"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+fn jsonl(path: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn train_tiny_on_sim_episodes_export_and_act() {
+    let tmp = tempfile::tempdir().unwrap();
+    let store = tmp.path().join("store");
+    let (ok, _, err) = stvla(&[
+        "sim",
+        "record",
+        "--tasks",
+        "carrot",
+        "--episodes",
+        "0..4",
+        "--width",
+        "64",
+        "--height",
+        "48",
+        "--out",
+        p(&store),
+    ]);
+    assert!(ok, "{err}");
+    let run = tmp.path().join("run");
+    let (ok, out, err) = stvla(&[
+        "train",
+        "--preset",
+        "tiny",
+        "--data",
+        p(&store),
+        "--episodes",
+        "3",
+        "--val-episodes",
+        "1",
+        "--traces",
+        "c",
+        "--buffer",
+        "7",
+        "--epochs",
+        "2",
+        "--lr",
+        "2e-3",
+        "--batch-size",
+        "4",
+        "--log-every",
+        "5",
+        "--out",
+        p(&run),
+        "--no-progress",
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("finished") && out.contains("validation"),
+        "{out}"
+    );
+    for f in [
+        "config.json",
+        "data.json",
+        "metrics.jsonl",
+        "val_metrics.jsonl",
+        "loss.png",
+    ] {
+        assert!(run.join(f).exists(), "{f}");
+    }
+    let m = jsonl(&run.join("metrics.jsonl"));
+    assert!(m.iter().all(|r| r["step"].is_u64() && r["lr"].is_f64()));
+    let v = jsonl(&run.join("val_metrics.jsonl"));
+    assert_eq!(v.len(), 3, "{v:?}");
+    let (untrained, trained) = (&v[0], &v[2]);
+    assert_eq!(untrained["step"], 0);
+    let (u, t) = (
+        untrained["action_l1"].as_f64().unwrap(),
+        trained["action_l1"].as_f64().unwrap(),
+    );
+    assert!(
+        t < 0.8 * u,
+        "held-out action error: untrained {u}, trained {t}"
+    );
+    assert!(trained["loss"].as_f64().unwrap() < untrained["loss"].as_f64().unwrap());
+
+    // Resuming a finished run is a no-op that reports it.
+    let (ok, out, err) = stvla(&["train", "resume", p(&run), "--no-progress"]);
+    assert!(ok && out.contains("finished"), "{out}{err}");
+
+    let exp = tmp.path().join("export");
+    let (ok, _, err) = stvla(&["train", "export", p(&run), "--out", p(&exp)]);
+    assert!(ok, "{err}");
+    let (ok, out, err) = stvla(&["model", "info", p(&exp)]);
+    assert!(ok, "{err}");
+    assert!(out.contains("spatial_embed_tokens"), "{out}");
+    let ids = st_model::prompt::byte_text_ids("put carrot on plate\n", 299);
+    let ids: Vec<String> = ids.iter().map(u32::to_string).collect();
+    let ep = store.join("episode_000000");
+    let (ok, out, err) = stvla(&[
+        "model",
+        "act",
+        p(&exp),
+        "--image",
+        p(&ep.join("rgb/0000.png")),
+        "--depth",
+        p(&ep.join("depth/0000.png")),
+        "--instruction",
+        "put carrot on plate",
+        "--text-ids",
+        &ids.join(","),
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let a: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(a["actions"].as_array().unwrap().len(), 4);
+    assert_eq!(a["clipped_ids"], 0, "{a}");
+}
+
+#[test]
+fn bad_train_arguments_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let (ok, _, err) = stvla(&["train", "--data", "x", "--out", p(&run)]);
+    assert!(!ok && err.contains("--preset tiny"), "{err}");
+    let (ok, _, err) = stvla(&[
+        "train",
+        "--preset",
+        "tiny",
+        "--data",
+        "/nonexistent/store",
+        "--out",
+        p(&run),
+    ]);
+    assert!(!ok && err.contains("/nonexistent/store"), "{err}");
+    let (ok, _, err) = stvla(&[
+        "train",
+        "--preset",
+        "tiny",
+        "--data",
+        "x",
+        "--traces",
+        "d",
+        "--out",
+        p(&run),
+    ]);
+    assert!(!ok && err.contains("traces `d`"), "{err}");
+    let (ok, _, err) = stvla(&[
+        "train",
+        "export",
+        p(&run),
+        "--out",
+        p(&tmp.path().join("e")),
+    ]);
+    assert!(!ok && err.contains("config.json"), "{err}");
+    let (ok, out, _) = stvla(&["train", "--help"]);
+    assert!(
+        ok && out.contains("--lora-rank") && out.contains("export"),
+        "{out}"
+    );
+}
