@@ -27,7 +27,7 @@ enum Command {
     /// Serve a policy over openpi's websocket protocol.
     Serve(commands::serve::Args),
     /// Train: LoRA fine-tuning or tiny models from scratch; resume; export.
-    Train(commands::train::Args),
+    Train(Box<commands::train::Args>),
 }
 
 fn main() -> std::process::ExitCode {
@@ -39,7 +39,7 @@ fn main() -> std::process::ExitCode {
         Command::Data(a) => commands::data::run(a),
         Command::Model(a) => commands::model::run(a),
         Command::Serve(a) => commands::serve::run(a),
-        Command::Train(a) => commands::train::run(a),
+        Command::Train(a) => commands::train::run(*a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
