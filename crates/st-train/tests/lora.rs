@@ -171,3 +171,52 @@ fn merged_export_matches_base_plus_adapters_and_loads() {
         .to_string();
     assert!(err.contains("lora_") && err.contains("shape"), "{err}");
 }
+
+#[test]
+fn lora_on_the_upstream_checkpoint_exports_every_base_tensor() {
+    let Some(ck) = st_core::shared::shared_data("spatialvla_tiny/ckpt") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("store");
+    synthetic_store(&data, 1, 6);
+    let cfg = st_train::TrainConfig {
+        base: Some(ck.clone()),
+        preset: None,
+        ..lora_config(&data)
+    };
+    let run = dir.path().join("run");
+    let mut t = Trainer::create(cfg, &run).unwrap();
+    t.train(RunOptions::default()).unwrap();
+    let ex = t.data.train[0].clone();
+    let adapted = suffix_logits(&t.model.model, &ex, &t.data.intrinsics).unwrap();
+    let out = dir.path().join("export");
+    st_train::export::export(&run, &out).unwrap();
+    let base = Checkpoint::open(&ck).unwrap();
+    let exp = Checkpoint::open(&out).unwrap();
+    // Every base tensor (ZoeDepth included) is exported; only adapted weights changed.
+    assert_eq!(
+        base.store.entries.keys().collect::<Vec<_>>(),
+        exp.store.entries.keys().collect::<Vec<_>>()
+    );
+    let dev = candle_core::Device::Cpu;
+    let f32 = candle_core::DType::F32;
+    for name in [
+        "language_model.lm_head.weight",
+        "vision_zoe_model.backbone.embeddings.patch_embeddings.projection.weight",
+        "language_model.model.layers.0.input_layernorm.weight",
+    ] {
+        let a = base.store.load(name, f32, &dev).unwrap();
+        let b = exp.store.load(name, f32, &dev).unwrap();
+        assert!(same_bits(&a, &b), "`{name}` changed");
+    }
+    let q = "language_model.model.layers.1.self_attn.q_proj.weight";
+    let a = base.store.load(q, f32, &dev).unwrap();
+    let b = exp.store.load(q, f32, &dev).unwrap();
+    assert!(max_abs(&a, &b) > 0.0, "`{q}` was not merged");
+    let model = exp.load_model(&LoadOptions::default()).unwrap();
+    let e = suffix_logits(&model, &ex, &t.data.intrinsics).unwrap();
+    assert!(max_abs(&adapted, &e) < 1e-5, "{}", max_abs(&adapted, &e));
+    let stats = exp.processor.unwrap().statistics;
+    assert!(stats.contains_key("train") && stats.len() == 1);
+}
