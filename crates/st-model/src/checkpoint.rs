@@ -387,10 +387,15 @@ pub fn read_tensors(path: &Path, dev: &Device) -> Result<HashMap<String, Tensor>
     })
 }
 
-/// Writes named tensors as a safetensors file, atomically (names sorted).
+/// Writes named tensors as a safetensors file, atomically (names sorted), with the
+/// `{"format": "pt"}` metadata that transformers' `from_pretrained` requires.
 pub fn write_tensors(path: &Path, tensors: &BTreeMap<String, Tensor>) -> Result<()> {
     let data: Vec<(&String, &Tensor)> = tensors.iter().collect();
-    let bytes = safetensors::serialize(data, None).map_err(|e| ModelError::Safetensors {
+    let meta = Some(std::collections::HashMap::from([(
+        "format".to_string(),
+        "pt".to_string(),
+    )]));
+    let bytes = safetensors::serialize(data, meta).map_err(|e| ModelError::Safetensors {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;

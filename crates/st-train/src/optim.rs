@@ -21,16 +21,22 @@ pub struct AdamWParams {
     pub weight_decay: f64,
 }
 
-/// AdamW over named variables.
+/// AdamW over named variables. The update runs as one fused loop per variable over its f32
+/// values (candle's per-op path allocated ten temporaries per variable and took most of a tiny
+/// model's step).
 #[derive(Debug)]
 pub struct AdamW {
     params: AdamWParams,
     /// Steps taken.
     pub t: u64,
-    /// First moments by variable name.
-    pub m: BTreeMap<String, Tensor>,
-    /// Second moments by variable name.
-    pub v: BTreeMap<String, Tensor>,
+    m: BTreeMap<String, Vec<f32>>,
+    v: BTreeMap<String, Vec<f32>>,
+}
+
+fn values(t: &Tensor) -> Result<Vec<f32>> {
+    Ok(t.to_dtype(candle_core::DType::F32)?
+        .flatten_all()?
+        .to_vec1::<f32>()?)
 }
 
 impl AdamW {
@@ -39,8 +45,8 @@ impl AdamW {
         let mut m = BTreeMap::new();
         let mut v = BTreeMap::new();
         for (k, var) in vars {
-            m.insert(k.clone(), var.zeros_like()?);
-            v.insert(k.clone(), var.zeros_like()?);
+            m.insert(k.clone(), vec![0f32; var.elem_count()]);
+            v.insert(k.clone(), vec![0f32; var.elem_count()]);
         }
         Ok(Self { params, t: 0, m, v })
     }
@@ -56,7 +62,12 @@ impl AdamW {
         let p = self.params;
         let t = self.t as i32;
         let bc1 = 1.0 - p.beta1.powi(t);
-        let bc2 = 1.0 - p.beta2.powi(t);
+        let bc2_sqrt = (1.0 - p.beta2.powi(t)).sqrt();
+        let (b1, b2) = (p.beta1 as f32, p.beta2 as f32);
+        let step = (lr / bc1) as f32;
+        let eps = p.eps as f32;
+        let decay = (1.0 - lr * p.weight_decay) as f32;
+        let inv_bc2_sqrt = (1.0 / bc2_sqrt) as f32;
         for (k, var) in vars {
             let g = grads
                 .get(k)
@@ -66,21 +77,62 @@ impl AdamW {
                     "optimizer has no state for `{k}`"
                 )));
             };
-            let nm = ((&*m * p.beta1)? + (g * (1.0 - p.beta1))?)?;
-            let nv = ((&*v * p.beta2)? + (g.sqr()? * (1.0 - p.beta2))?)?;
-            let denom = ((nv.clone() / bc2)?.sqrt()? + p.eps)?;
-            let upd = ((nm.clone() / bc1)? / denom)?;
-            let w = var.as_tensor();
-            let decayed = if p.weight_decay > 0.0 {
-                (w * (1.0 - lr * p.weight_decay))?
-            } else {
-                w.clone()
-            };
-            let next = (decayed - (upd * lr)?)?;
+            let g = values(g)?;
+            let mut w = values(var.as_tensor())?;
+            if g.len() != w.len() || m.len() != w.len() {
+                return Err(TrainError::Config(format!(
+                    "`{k}`: gradient has {} values, the variable {}",
+                    g.len(),
+                    w.len()
+                )));
+            }
+            for (((wi, &gi), mi), vi) in w.iter_mut().zip(&g).zip(m.iter_mut()).zip(v.iter_mut()) {
+                *mi = b1 * *mi + (1.0 - b1) * gi;
+                *vi = b2 * *vi + (1.0 - b2) * gi * gi;
+                let denom = vi.sqrt() * inv_bc2_sqrt + eps;
+                *wi = *wi * decay - step * *mi / denom;
+            }
+            let next = Tensor::from_vec(w, var.shape(), var.device())?.to_dtype(var.dtype())?;
             var.set(&next)?;
-            *m = nm;
-            *v = nv;
         }
+        Ok(())
+    }
+
+    /// The moments as tensors (`m.NAME`, `v.NAME`) for a checkpoint.
+    pub fn state_tensors(&self) -> Result<BTreeMap<String, Tensor>> {
+        let dev = candle_core::Device::Cpu;
+        let mut out = BTreeMap::new();
+        for (prefix, map) in [("m", &self.m), ("v", &self.v)] {
+            for (k, x) in map {
+                out.insert(
+                    format!("{prefix}.{k}"),
+                    Tensor::from_slice(x, x.len(), &dev)?,
+                );
+            }
+        }
+        Ok(out)
+    }
+
+    /// Restores the moments from [`AdamW::state_tensors`]' output and the step count.
+    pub fn load_state(&mut self, state: &BTreeMap<String, Tensor>, t: u64) -> Result<()> {
+        for (prefix, map) in [("m", &mut self.m), ("v", &mut self.v)] {
+            for (k, x) in map.iter_mut() {
+                let name = format!("{prefix}.{k}");
+                let s = state
+                    .get(&name)
+                    .ok_or_else(|| TrainError::Config(format!("optimizer state lacks `{name}`")))?;
+                let vals = values(s)?;
+                if vals.len() != x.len() {
+                    return Err(TrainError::Config(format!(
+                        "optimizer state `{name}` has {} values, expected {}",
+                        vals.len(),
+                        x.len()
+                    )));
+                }
+                *x = vals;
+            }
+        }
+        self.t = t;
         Ok(())
     }
 }

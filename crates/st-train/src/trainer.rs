@@ -547,14 +547,10 @@ impl Trainer {
             std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
         }
         self.write_trainable(&tmp)?;
-        let mut opt = BTreeMap::new();
-        for (k, m) in &self.opt.m {
-            opt.insert(format!("m.{k}"), m.clone());
-        }
-        for (k, v) in &self.opt.v {
-            opt.insert(format!("v.{k}"), v.clone());
-        }
-        write_tensors(&tmp.join("optimizer.safetensors"), &opt)?;
+        write_tensors(
+            &tmp.join("optimizer.safetensors"),
+            &self.opt.state_tensors()?,
+        )?;
         let calls = self.model.adapters.as_ref().map_or(0, |a| a.state.calls());
         write_json(
             &tmp.join("state.json"),
@@ -583,25 +579,15 @@ impl Trainer {
         };
         let vals: BTreeMap<String, Tensor> = read_tensors(&file, &dev)?.into_iter().collect();
         self.model.restore(&vals, dir)?;
-        let opt = read_tensors(&dir.join("optimizer.safetensors"), &dev)?;
-        for (k, var) in &self.model.vars {
-            for (prefix, map) in [("m", &mut self.opt.m), ("v", &mut self.opt.v)] {
-                let t = opt
-                    .get(&format!("{prefix}.{k}"))
-                    .ok_or_else(|| TrainError::Run {
-                        dir: dir.to_path_buf(),
-                        message: format!("optimizer.safetensors lacks `{prefix}.{k}`"),
-                    })?;
-                if t.dims() != var.dims() {
-                    return Err(TrainError::Run {
-                        dir: dir.to_path_buf(),
-                        message: format!("optimizer `{prefix}.{k}` has shape {:?}", t.dims()),
-                    });
-                }
-                map.insert(k.clone(), t.clone());
-            }
-        }
-        self.opt.t = st.adam_t;
+        let opt: BTreeMap<String, Tensor> = read_tensors(&dir.join("optimizer.safetensors"), &dev)?
+            .into_iter()
+            .collect();
+        self.opt
+            .load_state(&opt, st.adam_t)
+            .map_err(|e| TrainError::Run {
+                dir: dir.to_path_buf(),
+                message: e.to_string(),
+            })?;
         self.step = st.step;
         if let Some(a) = &self.model.adapters {
             a.state.set_calls(st.dropout_calls);
