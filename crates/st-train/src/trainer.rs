@@ -298,6 +298,11 @@ impl Trainer {
         }
         cfg.validate()?;
         std::fs::create_dir_all(run).map_err(io_err(run))?;
+        let stale = run.join("base");
+        if cfg.base.is_none() && stale.exists() {
+            // Left by a start that failed before config.json; its seed may differ.
+            std::fs::remove_dir_all(&stale).map_err(io_err(&stale))?;
+        }
         let t = Self::build(cfg, run)?;
         // Written once the data and model are ready, so a failed start leaves no half run.
         write_json(&run.join("config.json"), &t.cfg)?;

@@ -88,6 +88,27 @@ fn a_tiny_model_overfits_one_episode() {
 }
 
 #[test]
+fn the_expected_action_loss_trains_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("store");
+    synthetic_store(&data, 1, 8);
+    let cfg = st_train::TrainConfig {
+        loss: LossKind::Mse,
+        epochs: 20,
+        lr: 1e-2,
+        batch_size: 2,
+        max_grad_norm: 0.0,
+        ..tiny_config(&data)
+    };
+    let mut t = Trainer::create(cfg, &dir.path().join("run")).unwrap();
+    let before = t.evaluate(&t.data.train.clone()).unwrap();
+    let s = t.train(RunOptions::default()).unwrap();
+    let after = t.evaluate(&t.data.train.clone()).unwrap();
+    assert!(s.history.iter().all(|m| m.loss.is_finite()));
+    assert!(after.loss < 0.5 * before.loss, "{before:?} {after:?}");
+}
+
+#[test]
 fn same_seed_gives_bit_identical_runs_and_resume_reproduces_them() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("store");
