@@ -166,6 +166,38 @@ fn same_seed_gives_bit_identical_runs_and_resume_reproduces_them() {
     }
     assert_eq!(sa.last_val, sc.last_val);
     assert!(sa.last_val.is_some());
+    // A crash after step 3 was logged but before its checkpoint: the latest checkpoint is
+    // step 2 and metrics.jsonl already has step 3; resuming redoes step 3 and gives the same.
+    let run_e = dir.path().join("e");
+    let cfg_e: st_train::TrainConfig =
+        serde_json::from_slice(&std::fs::read(run_c.join("config.json")).unwrap()).unwrap();
+    let mut e = Trainer::create(cfg_e, &run_e).unwrap();
+    e.train(RunOptions {
+        progress: false,
+        stop_after: Some(3),
+    })
+    .unwrap();
+    drop(e);
+    let ck = run_e.join("checkpoints");
+    std::fs::remove_dir_all(ck.join("step-00000003")).unwrap();
+    std::fs::write(ck.join("latest"), "step-00000002").unwrap();
+    let mut e = Trainer::resume(&run_e).unwrap();
+    assert_eq!(e.step, 2);
+    let se = e.train(RunOptions::default()).unwrap();
+    let le: Vec<u64> = se.history.iter().map(|m| m.loss.to_bits()).collect();
+    assert_eq!(
+        la, le,
+        "losses differ after resuming from an older checkpoint"
+    );
+    let logged = std::fs::read_to_string(run_e.join("metrics.jsonl")).unwrap();
+    assert_eq!(logged.lines().count(), la.len(), "{logged}");
+    let we = e.model.snapshot().unwrap();
+    for (k, v) in &wa {
+        assert!(
+            same_bits(v, &we[k]),
+            "`{k}` differs after resume from step 2"
+        );
+    }
     // Resuming a finished run does nothing more.
     let mut d = Trainer::resume(&run_c).unwrap();
     assert_eq!(
