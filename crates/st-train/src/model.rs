@@ -61,7 +61,15 @@ impl TrainModel {
                         .data()
                         .lock()
                         .map_err(|_| TrainError::Config("variable map poisoned".into()))?;
+                    let tied = ckpt.config.text_config.tie_word_embeddings;
                     for name in shapes.keys() {
+                        if tied
+                            && name == "language_model.lm_head.weight"
+                            && !ckpt.store.contains(name)
+                        {
+                            // Tied head: the model reuses embed_tokens.
+                            continue;
+                        }
                         let t = ckpt
                             .store
                             .load(name, DType::F32, &Device::Cpu)
