@@ -50,13 +50,15 @@ pub fn prompt_ids(
     ids
 }
 
-/// Text ids for checkpoints without a `tokenizer.json` (tiny models): each byte `b` of `text`
-/// becomes `3 + b mod (image_token - 3)`, so ids stay clear of pad/eos/bos (0, 1, 2) and of the
-/// `<image>` and action ids. Training and `stvla model act` use the same mapping.
+/// Text ids for checkpoints without a `tokenizer.json` (e.g. the upstream tiny fixture): byte
+/// `b` of `text` becomes `FIRST_BYTE_ID + b`, the ids of [`crate::byte_tokenizer`]'s
+/// `tokenizer.json`, wrapped modulo the room below `image_token` when a config has fewer than
+/// 256 free text ids, so ids stay clear of pad/eos/bos (0, 1, 2), `<image>` and the action ids.
 #[must_use]
 pub fn byte_text_ids(text: &str, image_token: u32) -> Vec<u32> {
-    let span = image_token.saturating_sub(3).max(1);
-    text.bytes().map(|b| 3 + u32::from(b) % span).collect()
+    let first = crate::byte_tokenizer::FIRST_BYTE_ID;
+    let span = image_token.saturating_sub(first).max(1);
+    text.bytes().map(|b| first + u32::from(b) % span).collect()
 }
 
 #[cfg(test)]

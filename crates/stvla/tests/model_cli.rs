@@ -149,7 +149,9 @@ fn init_then_info_forward_act() {
     let (ok2, out2, _) = stvla(&args);
     assert!(ok2);
     assert_eq!(out, out2, "deterministic");
-    // Without a tokenizer.json and without --text-ids: a clear error.
+    // Without a tokenizer.json and without --text-ids: a clear error. (`model init` now
+    // writes a byte-level tokenizer.json for tiny configs, so remove it first.)
+    std::fs::remove_file(ck.join("tokenizer.json")).unwrap();
     let (ok, _, err) = stvla(&[
         "model",
         "act",

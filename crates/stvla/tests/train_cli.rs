@@ -120,8 +120,10 @@ fn train_tiny_on_sim_episodes_export_and_act() {
     let (ok, out, err) = stvla(&["model", "info", p(&exp)]);
     assert!(ok, "{err}");
     assert!(out.contains("spatial_embed_tokens"), "{out}");
-    let ids = st_model::prompt::byte_text_ids("put carrot on plate\n", 299);
-    let ids: Vec<String> = ids.iter().map(u32::to_string).collect();
+    assert!(
+        exp.join("tokenizer.json").exists(),
+        "the base's tokenizer is exported"
+    );
     let ep = store.join("episode_000000");
     let (ok, out, err) = stvla(&[
         "model",
@@ -133,8 +135,6 @@ fn train_tiny_on_sim_episodes_export_and_act() {
         p(&ep.join("depth/0000.png")),
         "--instruction",
         "put carrot on plate",
-        "--text-ids",
-        &ids.join(","),
         "--json",
     ]);
     assert!(ok, "{err}");
