@@ -59,7 +59,7 @@ pub enum TextEncoder {
 impl TextEncoder {
     /// Ids of the lower-cased instruction followed by `"\n"` (no bos).
     pub fn encode(&self, instruction: &str) -> Result<Vec<u32>> {
-        let text = format!("{}\n", instruction.to_lowercase());
+        let text = format!("{}\n", instruction.trim().to_lowercase());
         match self {
             Self::Tokenizer(t) => Ok(t
                 .encode(text.as_str(), false)

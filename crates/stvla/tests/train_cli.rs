@@ -141,6 +141,26 @@ fn train_tiny_on_sim_episodes_export_and_act() {
     let a: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(a["actions"].as_array().unwrap().len(), 4);
     assert_eq!(a["clipped_ids"], 0, "{a}");
+    // The exported checkpoint drives a closed-loop episode as the ST-VLA policy.
+    let sim = tmp.path().join("sim");
+    let (ok, out, err) = stvla(&[
+        "sim",
+        "run",
+        "--task",
+        "carrot",
+        "--policy",
+        p(&exp),
+        "--traces",
+        "c",
+        "--buffer",
+        "7",
+        "--gif-width",
+        "0",
+        "--out",
+        p(&sim),
+    ]);
+    assert!(ok, "{out}{err}");
+    assert!(sim.join("metrics.json").exists(), "{out}");
 }
 
 #[test]
