@@ -110,6 +110,45 @@ fn train_tiny_on_sim_episodes_export_and_act() {
     );
     assert!(trained["loss"].as_f64().unwrap() < untrained["loss"].as_f64().unwrap());
 
+    // A run stopped after 5 steps and resumed logs the same losses as one run straight through.
+    let small = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--preset",
+            "tiny",
+            "--data",
+            p(&store),
+            "--episodes",
+            "1",
+            "--traces",
+            "none",
+            "--epochs",
+            "2",
+            "--lr",
+            "2e-3",
+            "--batch-size",
+            "8",
+            "--out",
+            p(out),
+            "--no-progress",
+        ];
+        args.extend_from_slice(extra);
+        stvla(&args)
+    };
+    let (straight, split) = (tmp.path().join("straight"), tmp.path().join("split"));
+    let (ok, _, err) = small(&straight, &[]);
+    assert!(ok, "{err}");
+    let (ok, out, err) = small(&split, &["--stop-after", "5"]);
+    assert!(ok && out.contains("stopped at 5/"), "{out}{err}");
+    let (ok, out, err) = stvla(&["train", "resume", p(&split), "--no-progress"]);
+    assert!(ok && out.contains("finished"), "{out}{err}");
+    let losses = |r: &Path| -> Vec<serde_json::Value> {
+        jsonl(&r.join("metrics.jsonl"))
+            .iter()
+            .map(|m| m["loss"].clone())
+            .collect()
+    };
+    assert_eq!(losses(&straight), losses(&split));
     // Resuming a finished run is a no-op that reports it.
     let (ok, out, err) = stvla(&["train", "resume", p(&run), "--no-progress"]);
     assert!(ok && out.contains("finished"), "{out}{err}");

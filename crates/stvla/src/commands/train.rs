@@ -26,6 +26,9 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         no_progress: bool,
+        /// Stop (after writing a checkpoint) once this many optimizer steps are done in total.
+        #[arg(long)]
+        stop_after: Option<u64>,
     },
     /// Write a trained run as an HF-layout checkpoint directory (LoRA merged) that `stvla model`
     /// and `stvla serve` load.
@@ -136,6 +139,10 @@ struct RunArgs {
     /// No progress bar.
     #[arg(long)]
     no_progress: bool,
+    /// Stop (after writing a checkpoint) once this many optimizer steps are done; continue
+    /// later with `stvla train resume RUN`.
+    #[arg(long)]
+    stop_after: Option<u64>,
 }
 
 impl RunArgs {
@@ -233,11 +240,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             println!("exported {} to {}", run.display(), out.display());
             Ok(())
         }
-        Some(Command::Resume { run, no_progress }) => {
+        Some(Command::Resume {
+            run,
+            no_progress,
+            stop_after,
+        }) => {
             let mut t = Trainer::resume(&run)?;
             let s = t.train(RunOptions {
                 progress: !no_progress,
-                stop_after: None,
+                stop_after,
             })?;
             report(&t, &s);
             Ok(())
@@ -250,7 +261,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let mut t = Trainer::create(cfg, &out)?;
             let s = t.train(RunOptions {
                 progress: !args.run.no_progress,
-                stop_after: None,
+                stop_after: args.run.stop_after,
             })?;
             report(&t, &s);
             Ok(())
