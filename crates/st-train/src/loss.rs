@@ -79,31 +79,73 @@ pub struct ExampleOutput {
 
 /// Suffix logits [n_suffix, V]: the positions `prompt_len - 1 ..` that predict the suffix ids.
 pub fn suffix_logits(model: &SpatialVla, ex: &Example, intrinsics: &Tensor) -> Result<Tensor> {
-    let t = ex.input_ids.len();
-    if ex.prompt_len == 0 || ex.prompt_len >= t {
+    Ok(batch_suffix_logits(model, &[ex], intrinsics)?.squeeze(0)?)
+}
+
+/// Suffix logits [B, n_suffix, V] of examples that share their length and prompt length, run
+/// as one batch.
+pub fn batch_suffix_logits(
+    model: &SpatialVla,
+    exs: &[&Example],
+    intrinsics: &Tensor,
+) -> Result<Tensor> {
+    let Some(first) = exs.first() else {
+        return Err(TrainError::Data("empty batch".into()));
+    };
+    let (t, plen) = (first.input_ids.len(), first.prompt_len);
+    if plen == 0 || plen >= t {
         return Err(TrainError::Data(format!(
-            "example (episode {}, step {}): prompt length {} of {t} ids leaves no suffix",
-            ex.episode, ex.step, ex.prompt_len
+            "example (episode {}, step {}): prompt length {plen} of {t} ids leaves no suffix",
+            first.episode, first.step
         )));
     }
-    let dev = ex.pixel_values.device();
-    let ids = Tensor::from_vec(ex.input_ids.clone(), (1, t), dev)?;
-    let image = model.image_features(&ex.pixel_values, Some(&ex.depth), Some(intrinsics))?;
+    if let Some(o) = exs
+        .iter()
+        .find(|e| e.input_ids.len() != t || e.prompt_len != plen)
+    {
+        return Err(TrainError::Data(format!(
+            "batch: example (episode {}, step {}) has {} ids / prompt {}, the batch {t} / {plen}",
+            o.episode,
+            o.step,
+            o.input_ids.len(),
+            o.prompt_len
+        )));
+    }
+    let b = exs.len();
+    let dev = first.pixel_values.device();
+    let ids: Vec<u32> = exs
+        .iter()
+        .flat_map(|e| e.input_ids.iter().copied())
+        .collect();
+    let ids = Tensor::from_vec(ids, (b, t), dev)?;
+    let cat = |f: &dyn Fn(&Example) -> &Tensor| -> Result<Tensor> {
+        if b == 1 {
+            return Ok(f(first).clone());
+        }
+        let v: Vec<&Tensor> = exs.iter().map(|e| f(e)).collect();
+        Ok(Tensor::cat(&v, 0)?)
+    };
+    let pixels = cat(&|e| &e.pixel_values)?;
+    let depth = cat(&|e| &e.depth)?;
+    let k = if b == 1 {
+        intrinsics.clone()
+    } else {
+        Tensor::cat(&vec![intrinsics; b], 0)?
+    };
+    let image = model.image_features(&pixels, Some(&depth), Some(&k))?;
     let embeds = model.input_embeds(&ids, &image.image_features)?;
     let lm = model.language_model();
     let mut cache = lm.new_cache();
     let hidden = lm.forward_embeds(
         &embeds,
         1,
-        MaskKind::PrefixLm {
-            prefix_len: ex.prompt_len,
-        },
+        MaskKind::PrefixLm { prefix_len: plen },
         None,
         &mut cache,
     )?;
-    let n = t - ex.prompt_len;
-    let h = hidden.narrow(1, ex.prompt_len - 1, n)?;
-    Ok(lm.logits(&h)?.squeeze(0)?.to_dtype(DType::F32)?)
+    let n = t - plen;
+    let h = hidden.narrow(1, plen - 1, n)?;
+    Ok(lm.logits(&h)?.to_dtype(DType::F32)?)
 }
 
 /// Mean cross-entropy of `logits` [N, V] against `targets` (N ids), log-softmax from basic ops.
@@ -150,24 +192,60 @@ pub fn example_loss(
     kind: LossKind,
     tables: &SlotTables,
 ) -> Result<ExampleOutput> {
-    let logits = suffix_logits(model, ex, intrinsics)?;
-    let n_act = ex.action_ids.len();
-    let predicted = logits
-        .narrow(0, 0, n_act)?
-        .argmax(D::Minus1)?
-        .to_dtype(DType::U32)?
-        .to_vec1::<u32>()?;
+    let (loss, mut predicted) = batch_loss(model, &[ex], intrinsics, kind, tables)?;
+    Ok(ExampleOutput {
+        loss,
+        predicted: predicted.pop().unwrap_or_default(),
+    })
+}
+
+/// Forward pass of a batch of examples sharing their length and prompt length: the mean loss
+/// over the batch and each example's predicted action ids.
+pub fn batch_loss(
+    model: &SpatialVla,
+    exs: &[&Example],
+    intrinsics: &Tensor,
+    kind: LossKind,
+    tables: &SlotTables,
+) -> Result<(Tensor, Vec<Vec<u32>>)> {
+    let logits = batch_suffix_logits(model, exs, intrinsics)?;
+    let (b, n, v) = logits.dims3()?;
+    let mut predicted = Vec::with_capacity(b);
+    for (i, ex) in exs.iter().enumerate() {
+        predicted.push(
+            logits
+                .get(i)?
+                .narrow(0, 0, ex.action_ids.len().min(n))?
+                .argmax(D::Minus1)?
+                .to_dtype(DType::U32)?
+                .to_vec1::<u32>()?,
+        );
+    }
     let loss = match kind {
-        LossKind::Ce => cross_entropy(&logits, &ex.input_ids[ex.prompt_len..])?,
+        LossKind::Ce => {
+            let targets: Vec<u32> = exs
+                .iter()
+                .flat_map(|e| e.input_ids[e.prompt_len..].iter().copied())
+                .collect();
+            cross_entropy(&logits.reshape((b * n, v))?, &targets)?
+        }
         LossKind::Mse => {
-            let chunk = ex.actions.len();
-            let exp = expected_actions(&logits, tables, chunk)?;
-            let tgt: Vec<f32> = ex.actions.iter().flatten().map(|&v| v as f32).collect();
-            let tgt = Tensor::from_vec(tgt, (chunk, 7), logits.device())?;
-            (exp - tgt)?.sqr()?.mean_all()?
+            let mut per = Vec::with_capacity(b);
+            for (i, ex) in exs.iter().enumerate() {
+                let chunk = ex.actions.len();
+                let exp = expected_actions(&logits.get(i)?, tables, chunk)?;
+                let tgt: Vec<f32> = ex.actions.iter().flatten().map(|&x| x as f32).collect();
+                let tgt = Tensor::from_vec(tgt, (chunk, 7), logits.device())?;
+                per.push((exp - tgt)?.sqr()?.mean_all()?);
+            }
+            if b == 1 {
+                per.swap_remove(0)
+            } else {
+                Tensor::stack(&per, 0)?.mean_all()?
+            }
         }
     };
-    Ok(ExampleOutput { loss, predicted })
+    Ok((loss, predicted))
 }
 
 /// Token accuracy and mean absolute action error (normalised units) of a prediction.

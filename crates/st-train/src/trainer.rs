@@ -36,7 +36,7 @@ use st_model::Checkpoint;
 use crate::config::{TrainConfig, TrainMode};
 use crate::data::{load_dataset, Dataset, TextEncoder};
 use crate::error::{Result, TrainError};
-use crate::loss::{example_loss, prediction_quality, SlotTables};
+use crate::loss::{batch_loss, example_loss, prediction_quality, SlotTables};
 use crate::model::TrainModel;
 use crate::optim::{clip_grad_norm, AdamW, AdamWParams};
 
@@ -359,35 +359,46 @@ impl Trainer {
         order[k * sps..((k + 1) * sps).min(order.len())].to_vec()
     }
 
-    /// Loss and gradients (by variable name) of the mean loss over `samples`.
+    /// Loss and gradients (by variable name) of the mean loss over `samples`, run in
+    /// micro-batches of `batch_size`; within a micro-batch, samples of equal length (and prompt
+    /// length) go through the model as one batch.
     pub fn loss_and_grads(&self, samples: &[usize]) -> Result<(f64, BTreeMap<String, Tensor>)> {
         let mut acc: BTreeMap<String, Tensor> = BTreeMap::new();
         let mut total = 0f64;
         let n = samples.len() as f64;
-        for &i in samples {
-            let ex = self.data.train.get(i).ok_or_else(|| {
-                TrainError::Data(format!("sample {i} out of {}", self.data.train.len()))
-            })?;
-            let out = example_loss(
-                &self.model.model,
-                ex,
-                &self.data.intrinsics,
-                self.cfg.loss,
-                &self.tables,
-            )?;
-            let l = f64::from(out.loss.to_scalar::<f32>()?);
-            total += l;
-            let grads = (out.loss / n)?.backward()?;
-            for (k, var) in &self.model.vars {
-                let g = match grads.get(var.as_tensor()) {
-                    Some(g) => g.clone(),
-                    None => var.zeros_like()?,
-                };
-                let next = match acc.remove(k) {
-                    Some(a) => (a + g)?,
-                    None => g,
-                };
-                acc.insert(k.clone(), next);
+        for micro in samples.chunks(self.cfg.batch_size.max(1)) {
+            let mut groups: BTreeMap<(usize, usize), Vec<&crate::data::Example>> = BTreeMap::new();
+            for &i in micro {
+                let ex = self.data.train.get(i).ok_or_else(|| {
+                    TrainError::Data(format!("sample {i} out of {}", self.data.train.len()))
+                })?;
+                groups
+                    .entry((ex.input_ids.len(), ex.prompt_len))
+                    .or_default()
+                    .push(ex);
+            }
+            for exs in groups.values() {
+                let (loss, _) = batch_loss(
+                    &self.model.model,
+                    exs,
+                    &self.data.intrinsics,
+                    self.cfg.loss,
+                    &self.tables,
+                )?;
+                let g = exs.len() as f64;
+                total += f64::from(loss.to_scalar::<f32>()?) * g;
+                let grads = (loss * (g / n))?.backward()?;
+                for (k, var) in &self.model.vars {
+                    let gr = match grads.get(var.as_tensor()) {
+                        Some(gr) => gr.clone(),
+                        None => var.zeros_like()?,
+                    };
+                    let next = match acc.remove(k) {
+                        Some(a) => (a + gr)?,
+                        None => gr,
+                    };
+                    acc.insert(k.clone(), next);
+                }
             }
         }
         Ok((total / n, acc))

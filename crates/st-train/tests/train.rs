@@ -47,6 +47,41 @@ fn every_parameter_of_a_tiny_model_gets_a_gradient() {
 }
 
 #[test]
+fn a_batched_forward_gives_the_per_sample_loss_and_gradients() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("store");
+    synthetic_store(&data, 2, 6);
+    for loss in [LossKind::Ce, LossKind::Mse] {
+        let cfg = st_train::TrainConfig {
+            loss,
+            batch_size: 1,
+            ..tiny_config(&data)
+        };
+        let mut t = Trainer::create(cfg, &dir.path().join(format!("run-{loss:?}"))).unwrap();
+        // Samples of both episodes (their instructions differ in length: two batch groups).
+        let picks = [0usize, 5, 1, 6];
+        let (l1, g1) = t.loss_and_grads(&picks).unwrap();
+        t.cfg.batch_size = 4;
+        let (l4, g4) = t.loss_and_grads(&picks).unwrap();
+        assert!(
+            (l1 - l4).abs() < 1e-5 * l1.abs().max(1.0),
+            "{loss:?}: {l1} vs {l4}"
+        );
+        for (k, g) in &g1 {
+            let d = common::max_abs(g, &g4[k]);
+            let m = g
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(d <= 1e-4 * m.max(1e-3), "{loss:?} `{k}`: {d} (max {m})");
+        }
+    }
+}
+
+#[test]
 fn a_tiny_model_overfits_one_episode() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("store");
