@@ -260,6 +260,14 @@ pub fn load_dataset(
     processor: &ProcessorConfig,
     text: &TextEncoder,
 ) -> Result<Dataset> {
+    if !cfg.data.join("index.json").exists() {
+        return Err(TrainError::Data(format!(
+            "{}: not an episode store (no index.json); record one with `stvla sim record` or \
+             convert RLDS with `stvla data export` (SpatialVLA also needs a depth map per frame, \
+             which Bridge RLDS does not carry)",
+            cfg.data.display()
+        )));
+    }
     let store = EpisodeStore::open(&cfg.data)?;
     let (train_episodes, val_episodes) =
         split_episodes(store.len(), cfg.episodes, cfg.val_episodes, cfg.seed)?;

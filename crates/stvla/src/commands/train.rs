@@ -52,7 +52,8 @@ struct RunArgs {
     /// Seed of the preset's random weights.
     #[arg(long, default_value_t = 0)]
     init_seed: u64,
-    /// Episode store to train on.
+    /// Episode store to train on (`stvla sim record`, or RLDS converted by `stvla data export`;
+    /// every frame needs depth).
     #[arg(long)]
     data: Option<PathBuf>,
     /// Training episodes drawn from the store by --seed (default: all not held out).
