@@ -2,6 +2,9 @@
 """PyTorch + transformers + peft side of the st-train throughput benchmark, and the driver.
 
   python3 tools/bench/train_torch.py time DIR MODE STEPS    # one torch measurement (JSON)
+  python3 tools/bench/train_torch.py peft-check DIR OUT      # our saved adapters in peft
+      # loads OUT (written by `bench_train adapter DIR OUT`) with PeftModel.from_pretrained
+      # onto DIR and compares the logits with ours (prints the max abs difference as JSON)
   python3 tools/bench/train_torch.py drive BIN DIR ROUNDS STEPS
       # alternates `BIN time DIR MODE STEPS` (candle) and this script's `time` (torch) for
       # MODE in full, lora, ROUNDS times, and prints the minima and the ratios.
@@ -82,6 +85,34 @@ def time_model(d, mode, steps):
                       "trainable_params": sum(p.numel() for p in params), "steps": steps}))
 
 
+def peft_check(d, out):
+    import torch
+    from peft import PeftModel
+    from safetensors.torch import load_file
+    from transformers import PaliGemmaForConditionalGeneration
+
+    base = PaliGemmaForConditionalGeneration.from_pretrained(d, attn_implementation="eager")
+    m = PeftModel.from_pretrained(base, out).eval()
+    b = load_file(os.path.join(d, "batch.safetensors"))
+    ids, px = b["input_ids"][:1], (b["pixel_values"][:1] - 0.5) / 0.5
+    plen = int(b["prompt_len"][0])
+    tt = torch.zeros_like(ids)
+    tt[:, plen:] = 1
+    labels = ids.clone()
+    labels[:, :plen] = -100
+    with torch.no_grad():
+        got = m(input_ids=ids, pixel_values=px, token_type_ids=tt, labels=labels,
+                attention_mask=torch.ones_like(ids)).logits
+        with m.disable_adapter():
+            plain = m(input_ids=ids, pixel_values=px, token_type_ids=tt, labels=labels,
+                      attention_mask=torch.ones_like(ids)).logits
+    ours = load_file(os.path.join(out, "logits.safetensors"))["logits"]
+    n_lora = sum(1 for k in m.state_dict() if "lora_" in k)
+    print(json.dumps({"max_abs_diff": float((got - ours).abs().max()),
+                      "adapter_effect_max_abs": float((plain - ours).abs().max()),
+                      "max_abs_logit": float(ours.abs().max()), "lora_tensors": n_lora}))
+
+
 def last_json(cmd, env):
     return json.loads(subprocess.check_output(cmd, env=env).decode().strip().splitlines()[-1])
 
@@ -111,6 +142,8 @@ if __name__ == "__main__":
     cmd = sys.argv[1]
     if cmd == "time":
         time_model(sys.argv[2], sys.argv[3], int(sys.argv[4]))
+    elif cmd == "peft-check":
+        peft_check(sys.argv[2], sys.argv[3])
     elif cmd == "drive":
         drive(sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5]))
     else:

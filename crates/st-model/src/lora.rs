@@ -310,12 +310,50 @@ pub struct LoraConfig {
     pub dropout: f32,
     /// Module-name suffixes that get an adapter.
     pub target_modules: Vec<String>,
-    /// Initialisation of `A`.
-    #[serde(rename = "init_lora_weights", default)]
+    /// Initialisation of `A` (peft writes `true` for its default, Kaiming-uniform).
+    #[serde(
+        rename = "init_lora_weights",
+        default,
+        deserialize_with = "deserialize_init",
+        serialize_with = "serialize_init"
+    )]
     pub init: LoraInit,
     /// Seed of `A`'s initialisation and of the dropout masks.
     #[serde(default)]
     pub seed: u64,
+}
+
+/// peft's spelling: `true` for Kaiming-uniform, `"gaussian"`.
+fn serialize_init<S: serde::Serializer>(
+    init: &LoraInit,
+    s: S,
+) -> std::result::Result<S::Ok, S::Error> {
+    match init {
+        LoraInit::KaimingUniform => s.serialize_bool(true),
+        LoraInit::Gaussian => s.serialize_str("gaussian"),
+    }
+}
+
+fn deserialize_init<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> std::result::Result<LoraInit, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Repr {
+        Bool(bool),
+        Name(String),
+    }
+    match Repr::deserialize(d)? {
+        Repr::Bool(true) => Ok(LoraInit::KaimingUniform),
+        Repr::Name(n) if n == "kaiming_uniform" => Ok(LoraInit::KaimingUniform),
+        Repr::Name(n) if n == "gaussian" => Ok(LoraInit::Gaussian),
+        Repr::Bool(false) => Err(serde::de::Error::custom(
+            "init_lora_weights false (random B) is not supported; B must start at zero",
+        )),
+        Repr::Name(n) => Err(serde::de::Error::custom(format!(
+            "init_lora_weights `{n}`: expected true, \"kaiming_uniform\" or \"gaussian\""
+        ))),
+    }
 }
 
 impl LoraConfig {
@@ -613,6 +651,32 @@ mod tests {
         assert!(!c.matches("position_embedding_3d.position_embedding_head.1"));
         assert!(!c.matches("language_model.lm_head"));
         assert!(!c.matches("language_model.model.layers.0.self_attn.xq_proj"));
+    }
+
+    #[test]
+    fn reads_peft_adapter_configs() {
+        let c: LoraConfig = serde_json::from_str(
+            r#"{"peft_type": "LORA", "r": 32, "lora_alpha": 32, "lora_dropout": 0.05,
+                "target_modules": ["q_proj", "v_proj"], "init_lora_weights": true,
+                "base_model_name_or_path": "x", "task_type": null}"#,
+        )
+        .unwrap();
+        assert_eq!((c.r, c.alpha, c.init), (32, 32.0, LoraInit::KaimingUniform));
+        let g: LoraConfig =
+            serde_json::from_str(r#"{"target_modules": ["fc1"], "init_lora_weights": "gaussian"}"#)
+                .unwrap();
+        assert_eq!(g.init, LoraInit::Gaussian);
+        let e = serde_json::from_str::<LoraConfig>(
+            r#"{"target_modules": ["fc1"], "init_lora_weights": "pissa"}"#,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("pissa"), "{e}");
+        let back: LoraConfig =
+            serde_json::from_value(serde_json::to_value(LoraConfig::spatialvla(4, 8.0)).unwrap())
+                .unwrap();
+        assert_eq!(back, LoraConfig::spatialvla(4, 8.0));
+        let v = serde_json::to_value(LoraConfig::spatialvla(4, 8.0)).unwrap();
+        assert_eq!(v["init_lora_weights"], true);
     }
 
     #[test]

@@ -6,6 +6,10 @@
 //! bench_train time DIR MODE STEPS    MODE full|lora: one JSON line with the per-step CPU time
 //!                                    (min and mean over STEPS after 2 warm-up steps) split into
 //!                                    forward+loss, backward, optimizer
+//! bench_train adapter DIR OUT        seeded random LoRA adapters (B non-zero) saved in peft's
+//!                                    format into OUT, with OUT/logits.safetensors: the adapted
+//!                                    model's logits of example 0 (prefix = prompt), for
+//!                                    `tools/bench/train_torch.py peft-check DIR OUT`
 //! ```
 //!
 //! The step is the one `st-train` runs (suffix logits, cross-entropy on the 13 suffix ids,
@@ -167,10 +171,49 @@ fn time(dir: &Path, mode: &str, steps: usize) {
     );
 }
 
+fn adapter(dir: &Path, out: &Path) {
+    let ckpt = Checkpoint::open(dir).unwrap();
+    let mut model = ckpt.load_model(&st_model::LoadOptions::default()).unwrap();
+    let mut cfg = st_model::lora::LoraConfig::spatialvla(8, 16.0);
+    cfg.seed = 7;
+    let ad = st_model::lora::Adapters::attach(&mut model, cfg).unwrap();
+    for (i, (k, v)) in ad.vars.iter().enumerate() {
+        if k.ends_with("lora_B.weight") {
+            let r = Tensor::randn(0f32, 0.05, v.shape(), &Device::Cpu).unwrap();
+            v.set(&(r + 0.001 * i as f64).unwrap()).unwrap();
+        }
+    }
+    ad.save(out).unwrap();
+    let b = read_tensors(&dir.join("batch.safetensors"), &Device::Cpu).unwrap();
+    let plen = b["prompt_len"].to_vec1::<i64>().unwrap()[0] as usize;
+    let inputs = st_model::ModelInputs {
+        input_ids: b["input_ids"]
+            .narrow(0, 0, 1)
+            .unwrap()
+            .to_dtype(DType::U32)
+            .unwrap(),
+        pixel_values: b["pixel_values"].narrow(0, 0, 1).unwrap(),
+        depth: None,
+        intrinsics: None,
+        attention_mask: None,
+        prefix_len: Some(plen),
+    };
+    let logits = model.forward(&inputs).unwrap().logits;
+    let mut m = BTreeMap::new();
+    m.insert("logits".to_string(), logits);
+    write_tensors(&out.join("logits.safetensors"), &m).unwrap();
+    println!(
+        "wrote {} ({} adapter tensors)",
+        out.display(),
+        ad.vars.len()
+    );
+}
+
 fn main() {
     let a: Vec<String> = std::env::args().collect();
     match a.get(1).map(String::as_str) {
         Some("write") => write(Path::new(&a[2])),
+        Some("adapter") => adapter(Path::new(&a[2]), Path::new(&a[3])),
         Some("time") => time(
             Path::new(&a[2]),
             &a[3],
