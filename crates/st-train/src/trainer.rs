@@ -323,6 +323,23 @@ impl Trainer {
     pub fn resume(run: &Path) -> Result<Self> {
         let cfg: TrainConfig = read_json(&run.join("config.json"))?;
         let mut t = Self::build(cfg, run)?;
+        let info: DataInfo = read_json(&run.join("data.json"))?;
+        if info.train_episodes != t.data.train_episodes
+            || info.val_episodes != t.data.val_episodes
+            || info.train_samples != t.data.train.len()
+        {
+            return Err(TrainError::Run {
+                dir: run.to_path_buf(),
+                message: format!(
+                    "the data changed since the run started: data.json has training episodes \
+                     {:?} ({} samples), the store now gives {:?} ({} samples)",
+                    info.train_episodes,
+                    info.train_samples,
+                    t.data.train_episodes,
+                    t.data.train.len()
+                ),
+            });
+        }
         if let Some(ck) = latest_checkpoint(run)? {
             t.load_checkpoint(&ck)?;
         }

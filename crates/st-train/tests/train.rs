@@ -239,6 +239,12 @@ fn same_seed_gives_bit_identical_runs_and_resume_reproduces_them() {
         d.train(RunOptions::default()).unwrap().steps,
         sa.total_steps
     );
+    // A store that changed under a run is refused on resume.
+    let mut store = st_data::EpisodeStore::open(&data).unwrap();
+    let ep = store.read_episode(0).unwrap();
+    store.write_episode(&ep).unwrap();
+    let e = Trainer::resume(&run_c).unwrap_err();
+    assert!(e.to_string().contains("data changed"), "{e}");
     // A second create in the same folder is refused.
     let e = Trainer::create(tiny_config(&data), &run_c).unwrap_err();
     assert!(e.to_string().contains("already holds a run"), "{e}");
