@@ -50,9 +50,27 @@ pub fn prompt_ids(
     ids
 }
 
+/// Text ids for checkpoints without a `tokenizer.json` (e.g. the upstream tiny fixture): byte
+/// `b` of `text` becomes `FIRST_BYTE_ID + b`, the ids of [`crate::byte_tokenizer`]'s
+/// `tokenizer.json`, wrapped modulo the room below `image_token` when a config has fewer than
+/// 256 free text ids, so ids stay clear of pad/eos/bos (0, 1, 2), `<image>` and the action ids.
+#[must_use]
+pub fn byte_text_ids(text: &str, image_token: u32) -> Vec<u32> {
+    let first = crate::byte_tokenizer::FIRST_BYTE_ID;
+    let span = image_token.saturating_sub(first).max(1);
+    text.bytes().map(|b| first + u32::from(b) % span).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn byte_ids_stay_below_the_image_token() {
+        let ids = byte_text_ids("put the spoon on the towel\n", 299);
+        assert!(ids.iter().all(|&i| (3..299).contains(&i)));
+        assert_eq!(ids.len(), 27);
+    }
 
     #[test]
     fn tracevla_sequence_layout() {

@@ -4,7 +4,7 @@ mod commands;
 
 use clap::{Parser, Subcommand};
 
-/// Spatial Traces for VLA policies: tracking, traced depth, simulation, data, models.
+/// Spatial Traces for VLA policies: tracking, traced depth, simulation, data, models, training.
 #[derive(Parser, Debug)]
 #[command(name = "stvla", version, about, long_about = None)]
 struct Cli {
@@ -28,6 +28,8 @@ enum Command {
     Serve(commands::serve::Args),
     /// Closed-loop evaluation in the simulator: GCS and SR per task, table, chart, videos.
     Eval(commands::eval::Args),
+    /// Train: LoRA fine-tuning or tiny models from scratch; resume; export.
+    Train(Box<commands::train::Args>),
 }
 
 fn main() -> std::process::ExitCode {
@@ -40,6 +42,7 @@ fn main() -> std::process::ExitCode {
         Command::Model(a) => commands::model::run(a),
         Command::Serve(a) => commands::serve::run(a),
         Command::Eval(a) => commands::eval::run(a),
+        Command::Train(a) => commands::train::run(*a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
