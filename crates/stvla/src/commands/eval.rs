@@ -29,8 +29,9 @@ pub struct Args {
 enum Cmd {
     /// Run every `[[run]]` of a TOML file into one combined table and chart.
     Sweep {
-        /// The sweep file: top-level `out`, `tasks`, `episodes`, `seed`, `jobs`, `video_width`
-        /// and `[[run]]` tables with `label`, `policy`, `traces`, `buffer`.
+        /// The sweep file: top-level `out`, `tasks`, `episodes`, `seed`, `jobs`, `video_width`,
+        /// `width`, `height`, `assets` and `[[run]]` tables with `label`, `policy`, `traces`,
+        /// `buffer`, `no_ensemble`, `unnorm_key`.
         config: PathBuf,
     },
 }
@@ -64,6 +65,12 @@ struct RunArgs {
     /// Row name in the table (default: the policy).
     #[arg(long)]
     label: Option<String>,
+    /// Camera image width (intrinsics scale with it; match the training episodes' size).
+    #[arg(long, default_value_t = 640)]
+    width: usize,
+    /// Camera image height.
+    #[arg(long, default_value_t = 480)]
+    height: usize,
     /// Assets folder (default: `$STVLA_ASSETS`, then `../shared/assets/simpler_bridge`, else
     /// primitive scenes).
     #[arg(long)]
@@ -80,7 +87,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .policy
                 .as_deref()
                 .context("name the policy: --policy scripted | ws://HOST:PORT | CHECKPOINT_DIR")?;
-            let env = env_config(r.assets.as_deref());
+            let mut env = env_config(r.assets.as_deref());
+            env.width = r.width;
+            env.height = r.height;
             let info = evaluate(&Setting {
                 label: r.label.clone(),
                 policy: policy.to_owned(),
@@ -125,7 +134,8 @@ struct Setting {
 fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
     let source = PolicySource::parse(&s.policy)?;
     let mut stvla = s.stvla.clone();
-    let mut run = serde_json::json!({"policy": source.name(), "seed": s.seed});
+    let mut run = serde_json::json!({"policy": source.name(), "seed": s.seed,
+        "image": [s.env.width, s.env.height]});
     if let PolicySource::Checkpoint(_) = source {
         run["traces"] = stvla.traces.name().into();
         run["buffer"] = stvla.buffer.into();
@@ -198,6 +208,10 @@ struct SweepFile {
     #[serde(default)]
     video_width: usize,
     assets: Option<PathBuf>,
+    #[serde(default = "width")]
+    width: usize,
+    #[serde(default = "height")]
+    height: usize,
     run: Vec<SweepRun>,
 }
 
@@ -220,6 +234,12 @@ fn all() -> String {
 }
 fn all_episodes() -> String {
     "0..24".into()
+}
+fn width() -> usize {
+    640
+}
+fn height() -> usize {
+    480
 }
 fn one() -> usize {
     1
@@ -254,7 +274,9 @@ fn sweep(config: &Path) -> anyhow::Result<()> {
         "{}: no [[run]] table",
         config.display()
     );
-    let env = env_config(file.assets.as_deref());
+    let mut env = env_config(file.assets.as_deref());
+    env.width = file.width;
+    env.height = file.height;
     let mut rows = Vec::new();
     for (i, r) in file.run.iter().enumerate() {
         let traces = r
