@@ -6,7 +6,10 @@
 //! 2. binarise the gripper: `> 0.95` open (1), `< 0.05` closed (0), anything in between takes the
 //!    value of the next step that is open or closed (a reverse scan; a trailing in-between value
 //!    becomes closed, as Octo's `binarize_gripper_actions` does);
-//! 3. relabel xyz/rpy as state deltas `s[t+1, :6] - s[t, :6]`, which drops the last step.
+//! 3. relabel xyz/rpy as state deltas `s[t+1, :6] - s[t, :6]`, which drops the last step; the
+//!    roll/pitch/yaw deltas are wrapped into `[-pi, pi)` (the upstream code subtracts raw angles;
+//!    that is the same on Bridge, whose angles stay away from +-pi, but a gripper pointing
+//!    straight down has roll near +-pi and its raw deltas jump by 2 pi).
 //!
 //! The result has `T - 2` targets; `frames[i]` is the raw step index whose observation goes with
 //! `actions[i]`. With `state_deltas` off, `drop_last` alone decides whether the last step goes.
@@ -84,6 +87,13 @@ pub fn binarize_gripper(g: &[f32]) -> Vec<f32> {
     out
 }
 
+/// `x` wrapped into `[-pi, pi)`.
+#[must_use]
+pub fn wrap_angle(x: f32) -> f32 {
+    let tau = std::f32::consts::TAU;
+    x - tau * ((x + std::f32::consts::PI) / tau).floor()
+}
+
 /// Builds the targets of one episode from its raw actions and states.
 pub fn build_targets(
     actions: &[[f32; 7]],
@@ -113,7 +123,8 @@ pub fn build_targets(
     if cfg.state_deltas {
         for (a, &t) in acts.iter_mut().zip(&frames) {
             for d in 0..6 {
-                a[d] = states[t + 1][d] - states[t][d];
+                let delta = states[t + 1][d] - states[t][d];
+                a[d] = if d >= 3 { wrap_angle(delta) } else { delta };
             }
         }
     }
@@ -126,6 +137,23 @@ pub fn build_targets(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn angle_deltas_wrap_across_pi() {
+        let pi = std::f32::consts::PI;
+        assert!((wrap_angle(2.0 * pi - 0.1) + 0.1).abs() < 1e-5);
+        assert!((wrap_angle(-2.0 * pi + 0.1) - 0.1).abs() < 1e-5);
+        assert_eq!(wrap_angle(0.25), 0.25);
+        let actions = vec![[0.0f32; 7]; 3];
+        let states = vec![
+            [0.0, 0.0, 0.0, pi - 0.01, 0.0, 0.0, 1.0],
+            [0.0, 0.0, 0.0, -pi + 0.01, 0.0, 0.0, 1.0],
+            [0.0, 0.0, 0.0, -pi + 0.02, 0.0, 0.0, 1.0],
+        ];
+        let t = build_targets(&actions, &states, &TargetConfig::spatialvla()).unwrap();
+        // Only step 1 -> 2 remains (first dropped, last has no successor).
+        assert!((t.actions[0][3] - 0.01).abs() < 1e-5, "{:?}", t.actions);
+    }
 
     #[test]
     fn gripper_in_between_takes_next_reached_state() {
