@@ -14,6 +14,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// The default ST-VLA policy on one episode of each task: videos with traces, table, chart.
+    Demo(commands::demo::Args),
     /// Run the Spatial Traces pipeline over a folder of frames (traces drawn into depth and RGB).
     Trace(commands::trace::Args),
     /// Track given query points through a folder of frames.
@@ -35,6 +37,7 @@ enum Command {
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Demo(a) => commands::demo::run(a),
         Command::Trace(a) => commands::trace::run(a),
         Command::Track(a) => commands::track::run(a),
         Command::Sim(a) => commands::sim::run(a),

@@ -10,7 +10,7 @@ use st_eval::run::{run_label, write_summary};
 use st_eval::{run_eval, EpisodeResult, EvalInfo, EvalPlan};
 use st_sim::{AssetSource, EnvConfig};
 
-use super::policy::{PolicySource, StVlaArgs};
+use super::policy::{default_checkpoint, PolicySource, StVlaArgs};
 use super::sim::{parse_episodes, parse_tasks};
 
 /// Arguments of `stvla eval`.
@@ -38,7 +38,8 @@ enum Cmd {
 
 #[derive(clap::Args, Debug)]
 struct RunArgs {
-    /// `scripted`, `ws://HOST:PORT`, or a checkpoint directory.
+    /// `scripted`, `ws://HOST:PORT`, or a checkpoint directory (default: the shipped default
+    /// checkpoint, `checkpoints/default`).
     #[arg(long)]
     policy: Option<String>,
     /// Comma-separated tasks (spoon, carrot, stack, eggplant), or `all`.
@@ -83,16 +84,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(Cmd::Sweep { config }) => sweep(&config),
         None => {
             let r = args.run;
-            let policy = r
-                .policy
-                .as_deref()
-                .context("name the policy: --policy scripted | ws://HOST:PORT | CHECKPOINT_DIR")?;
+            let policy = match r.policy.clone() {
+                Some(p) => p,
+                None => default_checkpoint()?.display().to_string(),
+            };
             let mut env = env_config(r.assets.as_deref());
             env.width = r.width;
             env.height = r.height;
             let info = evaluate(&Setting {
                 label: r.label.clone(),
-                policy: policy.to_owned(),
+                policy,
                 stvla: r.stvla.clone(),
                 tasks: r.tasks.clone(),
                 episodes: r.episodes.clone(),
@@ -108,7 +109,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
-fn env_config(assets: Option<&Path>) -> EnvConfig {
+pub(crate) fn env_config(assets: Option<&Path>) -> EnvConfig {
     let source = AssetSource::resolve(assets);
     eprintln!("stvla eval: {}", source.describe());
     EnvConfig {
@@ -118,20 +119,30 @@ fn env_config(assets: Option<&Path>) -> EnvConfig {
 }
 
 /// One evaluation: a policy, its settings and the episodes.
-struct Setting {
-    label: Option<String>,
-    policy: String,
-    stvla: StVlaArgs,
-    tasks: String,
-    episodes: String,
-    seed: u64,
-    jobs: usize,
-    video_width: usize,
-    out: PathBuf,
-    env: EnvConfig,
+pub(crate) struct Setting {
+    /// Row name.
+    pub label: Option<String>,
+    /// `scripted`, `ws://...` or a checkpoint directory.
+    pub policy: String,
+    /// ST-VLA settings.
+    pub stvla: StVlaArgs,
+    /// Tasks (`all` or a comma list).
+    pub tasks: String,
+    /// Episodes (`A..B` or a comma list).
+    pub episodes: String,
+    /// Seed.
+    pub seed: u64,
+    /// Parallel episodes.
+    pub jobs: usize,
+    /// GIF width (0: none).
+    pub video_width: usize,
+    /// Output folder.
+    pub out: PathBuf,
+    /// The simulator.
+    pub env: EnvConfig,
 }
 
-fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
+pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
     let source = PolicySource::parse(&s.policy)?;
     let mut stvla = s.stvla.clone();
     let mut run = serde_json::json!({"policy": source.name(), "seed": s.seed,
@@ -176,7 +187,7 @@ fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
     Ok(run_eval(&plan, &factory, &progress)?)
 }
 
-fn print_summary(out: &Path, info: &EvalInfo) {
+pub(crate) fn print_summary(out: &Path, info: &EvalInfo) {
     for (task, r) in &info.per_task {
         println!(
             "{task:>9}: GCS {:5.1}%  SR {:5.1}%  ({} episodes)",

@@ -1,6 +1,7 @@
 //! One module a subcommand: each parses its arguments into a plain struct, builds the objects and runs.
 
 pub mod data;
+pub mod demo;
 pub mod eval;
 pub mod model;
 pub mod policy;

@@ -52,6 +52,27 @@ impl StVlaArgs {
     }
 }
 
+/// The checkpoint used when no policy is named: `$STVLA_DEFAULT_CHECKPOINT`, else the one shipped
+/// in the repository's `checkpoints/default` (found from any working directory).
+pub fn default_checkpoint() -> anyhow::Result<PathBuf> {
+    let dir = std::env::var_os("STVLA_DEFAULT_CHECKPOINT").map_or_else(
+        || {
+            PathBuf::from(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../../checkpoints/default"
+            ))
+        },
+        PathBuf::from,
+    );
+    anyhow::ensure!(
+        dir.join("config.json").is_file(),
+        "no policy named and no default checkpoint at {} (set STVLA_DEFAULT_CHECKPOINT or pass \
+         --policy)",
+        dir.display()
+    );
+    Ok(dir)
+}
+
 /// Where a policy comes from.
 #[derive(Debug, Clone)]
 pub enum PolicySource {

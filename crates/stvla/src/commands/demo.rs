@@ -1,0 +1,67 @@
+//! `stvla demo`: the shipped default ST-VLA checkpoint on one episode of each task, with Spatial
+//! Traces (variant C, buffer 30): per-episode GIFs with the traces drawn, the paper's table and
+//! its chart.
+
+use std::path::PathBuf;
+
+use super::eval::{env_config, evaluate, print_summary, Setting};
+use super::policy::{default_checkpoint, StVlaArgs};
+use st_policy::TraceInput;
+
+/// The camera size the default checkpoint was trained at.
+const IMAGE: (usize, usize) = (320, 240);
+
+/// Arguments of `stvla demo`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Checkpoint directory (default: the shipped `checkpoints/default`).
+    #[arg(long)]
+    policy: Option<PathBuf>,
+    /// Which episode of each task (0..24).
+    #[arg(long, default_value_t = 0)]
+    episode: usize,
+    /// Output folder.
+    #[arg(long, default_value = "out/demo")]
+    out: PathBuf,
+    /// Episodes run in parallel.
+    #[arg(long, default_value_t = 2)]
+    jobs: usize,
+    /// Assets folder (default: `$STVLA_ASSETS`, then `../shared/assets/simpler_bridge`, else
+    /// primitive scenes).
+    #[arg(long)]
+    assets: Option<PathBuf>,
+}
+
+/// Runs `stvla demo`.
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let policy = match a.policy {
+        Some(p) => p,
+        None => default_checkpoint()?,
+    };
+    let mut env = env_config(a.assets.as_deref());
+    (env.width, env.height) = IMAGE;
+    let info = evaluate(&Setting {
+        label: Some("ST-VLA (default checkpoint, traces C/30)".into()),
+        policy: policy.display().to_string(),
+        stvla: StVlaArgs {
+            traces: TraceInput::C,
+            buffer: 30,
+            no_ensemble: false,
+            unnorm_key: None,
+            seed: 0,
+        },
+        tasks: "all".into(),
+        episodes: a.episode.to_string(),
+        seed: 0,
+        jobs: a.jobs,
+        video_width: IMAGE.0,
+        out: a.out.clone(),
+        env,
+    })?;
+    print_summary(&a.out, &info);
+    println!(
+        "videos with the traces drawn: {}/episodes/*/episode.gif",
+        a.out.display()
+    );
+    Ok(())
+}
