@@ -221,7 +221,7 @@ pub fn run_eval(
         }
     };
     std::thread::scope(|s| {
-        for _ in 0..plan.jobs.clamp(1, todo.len().max(1)) {
+        for _ in 0..plan.jobs.max(1).min(todo.len()) {
             s.spawn(|| {
                 if let Err(e) = worker() {
                     abort.store(true, Ordering::SeqCst);

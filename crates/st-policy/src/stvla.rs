@@ -181,7 +181,9 @@ impl StVlaModel {
     }
 }
 
-/// One episode's ST-VLA policy over a shared [`StVlaModel`].
+/// One episode's ST-VLA policy over a shared [`StVlaModel`]. Traces are computed at the
+/// resolution of the images it receives, as `st-data` computes them for training, so serve and
+/// evaluate at the training episodes' image size.
 pub struct StVlaPolicy {
     shared: Arc<StVlaModel>,
     cfg: StVlaConfig,
