@@ -167,14 +167,20 @@ mod tests {
 
     #[test]
     fn spatialvla_targets_shape_and_values() {
-        let states: Vec<[f32; 7]> = (0..5).map(|t| [t as f32 * t as f32; 7]).collect();
+        // xyz t^2, angles t^2 / 8 (deltas below pi, so the wrap leaves them alone; exact in f32).
+        let states: Vec<[f32; 7]> = (0..5)
+            .map(|t| {
+                let a = t as f32 * t as f32;
+                [a, a, a, a / 8.0, a / 8.0, a / 8.0, a]
+            })
+            .collect();
         let actions: Vec<[f32; 7]> = (0..5)
             .map(|t| [9.0, 9.0, 9.0, 9.0, 9.0, 9.0, if t < 3 { 1.0 } else { 0.5 }])
             .collect();
         let t = build_targets(&actions, &states, &TargetConfig::spatialvla()).unwrap();
         assert_eq!(t.frames, vec![1, 2, 3]);
-        assert_eq!(t.actions[0][..6], [3.0; 6]); // 4 - 1
-        assert_eq!(t.actions[2][..6], [7.0; 6]); // 16 - 9
+        assert_eq!(t.actions[0][..6], [3.0, 3.0, 3.0, 0.375, 0.375, 0.375]); // 4 - 1
+        assert_eq!(t.actions[2][..6], [7.0, 7.0, 7.0, 0.875, 0.875, 0.875]); // 16 - 9
         assert_eq!(
             t.actions.iter().map(|a| a[6]).collect::<Vec<_>>(),
             vec![1.0, 1.0, 0.0]
