@@ -147,6 +147,15 @@ impl ProcessorConfig {
         Ok(cfg)
     }
 
+    /// The statistics key to use when none is named: the only one, else `bridge_orig/1.0.0`.
+    #[must_use]
+    pub fn default_unnorm_key(&self) -> String {
+        match (self.statistics.len(), self.statistics.keys().next()) {
+            (1, Some(k)) => k.clone(),
+            _ => "bridge_orig/1.0.0".to_owned(),
+        }
+    }
+
     /// The statistics for `unnorm_key`; an unknown key is an error listing the known ones.
     pub fn stats(&self, unnorm_key: &str) -> Result<&ActionStats> {
         self.statistics

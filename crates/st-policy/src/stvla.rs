@@ -165,20 +165,6 @@ impl StVlaModel {
             .map(|e| e.get_ids().to_vec())
             .map_err(|e| PolicyError::Inference(format!("tokenizer: {e}")))
     }
-
-    fn unnorm_key(&self, wanted: Option<&str>) -> String {
-        match wanted {
-            Some(k) => k.to_owned(),
-            None if self.processor.statistics.len() == 1 => self
-                .processor
-                .statistics
-                .keys()
-                .next()
-                .cloned()
-                .unwrap_or_default(),
-            None => "bridge_orig/1.0.0".to_owned(),
-        }
-    }
 }
 
 /// One episode's ST-VLA policy over a shared [`StVlaModel`]. Traces are computed at the
@@ -197,7 +183,10 @@ pub struct StVlaPolicy {
 impl StVlaPolicy {
     /// A policy over `shared` with `cfg`; the pipeline and statistics key are checked here.
     pub fn new(shared: Arc<StVlaModel>, cfg: StVlaConfig) -> Result<Self> {
-        let unnorm_key = shared.unnorm_key(cfg.unnorm_key.as_deref());
+        let unnorm_key = cfg
+            .unnorm_key
+            .clone()
+            .unwrap_or_else(|| shared.processor.default_unnorm_key());
         shared
             .processor
             .stats(&unnorm_key)

@@ -2,8 +2,11 @@
 //! sample, and corrupted / truncated copies with and without `--skip-corrupt`.
 #![allow(clippy::unwrap_used, reason = "test helpers panic on bad fixtures")]
 
+mod common;
+
+use common::{p, stvla};
+
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use serde_json::Value;
 use st_data::example::{feature, Example};
@@ -19,22 +22,6 @@ fn fixture() -> Value {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../st-data/tests/fixtures/bridge_debug_tf.json");
     serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
-}
-
-fn stvla(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_stvla"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// A copy of the dataset folder with the shard bytes replaced by `edit(bytes)`.
@@ -59,7 +46,7 @@ fn offsets(src: &Path) -> Vec<(u64, usize)> {
 }
 
 fn info_json(path: &Path, extra: &[&str]) -> Value {
-    let mut args = vec!["data", "info", s(path), "--json"];
+    let mut args = vec!["data", "info", p(path), "--json"];
     args.extend_from_slice(extra);
     let (ok, out, err) = stvla(&args);
     assert!(ok, "{err}");
@@ -101,7 +88,7 @@ fn info_matches_tensorflow() {
             );
         }
     }
-    let (ok, text, _) = stvla(&["data", "info", s(&src)]);
+    let (ok, text, _) = stvla(&["data", "info", p(&src)]);
     assert!(ok);
     assert!(text.contains("put carrot on plate"));
     assert!(text.contains("total: 25 episodes, 250 steps, 0 skipped records"));
@@ -116,7 +103,7 @@ fn corrupted_byte_named_and_skipped() {
         b[off as usize + 12 + len / 2] ^= 0x10;
         b
     });
-    let (ok, _, err) = stvla(&["data", "info", s(dir.path())]);
+    let (ok, _, err) = stvla(&["data", "info", p(dir.path())]);
     assert!(!ok);
     assert!(
         err.contains(SHARD) && err.contains("record 3") && err.contains("data CRC"),
@@ -133,7 +120,7 @@ fn corrupted_byte_named_and_skipped() {
         b[off as usize + 1] ^= 0x01;
         b
     });
-    let (ok, _, err) = stvla(&["data", "info", s(dir.path())]);
+    let (ok, _, err) = stvla(&["data", "info", p(dir.path())]);
     assert!(
         !ok && err.contains("record 5") && err.contains("length CRC"),
         "{err}"
@@ -148,7 +135,7 @@ fn truncated_file_named_and_skipped() {
     let Some(src) = dataset() else { return };
     let (off, len) = *offsets(&src).last().unwrap();
     let dir = copy_with(&src, |b| b[..off as usize + 12 + len / 3].to_vec());
-    let (ok, _, err) = stvla(&["data", "info", s(dir.path())]);
+    let (ok, _, err) = stvla(&["data", "info", p(dir.path())]);
     assert!(!ok);
     assert!(
         err.contains(SHARD) && err.contains("record 24") && err.contains("truncated"),
@@ -185,18 +172,18 @@ fn protobuf_and_jpeg_faults_named() {
         b.extend(encode_record(&ex.to_bytes()));
         b
     });
-    let (ok, _, err) = stvla(&["data", "info", s(dir.path())]);
+    let (ok, _, err) = stvla(&["data", "info", p(dir.path())]);
     assert!(
         !ok && err.contains("record 1") && err.contains("protobuf"),
         "{err}"
     );
-    let (ok, out, err) = stvla(&["data", "info", s(dir.path()), "--json", "--skip-corrupt"]);
+    let (ok, out, err) = stvla(&["data", "info", p(dir.path()), "--json", "--skip-corrupt"]);
     assert!(ok, "{err}");
     let v: Value = serde_json::from_str(&out).unwrap();
     assert_eq!(v["total_episodes"], 1);
     assert_eq!(v["skipped_records"], 2);
     let store = dir.path().join("out");
-    let (ok, _, err) = stvla(&["data", "export", s(dir.path()), "--out", s(&store)]);
+    let (ok, _, err) = stvla(&["data", "export", p(dir.path()), "--out", p(&store)]);
     assert!(!ok && err.contains("record 1"), "{err}");
 }
 
@@ -206,7 +193,7 @@ fn stats_match_numpy() {
     let fx = fixture();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("stats.json");
-    let (ok, _, err) = stvla(&["data", "stats", s(&src), "--out", s(&out)]);
+    let (ok, _, err) = stvla(&["data", "stats", p(&src), "--out", p(&out)]);
     assert!(ok, "{err}");
     let v: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     let e = &v["bridge_dataset/1.0.0"];
@@ -231,10 +218,10 @@ fn stats_match_numpy() {
     let (ok, _, _) = stvla(&[
         "data",
         "stats",
-        s(&src),
+        p(&src),
         "--raw",
         "--out",
-        s(&raw),
+        p(&raw),
         "--name",
         "r",
     ]);
@@ -251,9 +238,9 @@ fn export_and_seeded_sample() {
     let (ok, _, err) = stvla(&[
         "data",
         "export",
-        s(&src),
+        p(&src),
         "--out",
-        s(&store),
+        p(&store),
         "--limit",
         "6",
     ]);
@@ -269,7 +256,7 @@ fn export_and_seeded_sample() {
     let v = info_json(&store, &[]);
     assert_eq!(v["total_steps"], 60);
     // Exporting into an existing store is refused.
-    let (ok, _, err) = stvla(&["data", "export", s(&src), "--out", s(&store)]);
+    let (ok, _, err) = stvla(&["data", "export", p(&src), "--out", p(&store)]);
     assert!(!ok && err.contains("already an episode store"), "{err}");
 
     let sample = |seed: &str, name: &str| {
@@ -277,13 +264,13 @@ fn export_and_seeded_sample() {
         let (ok, text, err) = stvla(&[
             "data",
             "sample",
-            s(&src),
+            p(&src),
             "--episodes",
             "5",
             "--seed",
             seed,
             "--out",
-            s(&out),
+            p(&out),
         ]);
         assert!(ok, "{err}");
         let st = st_data::EpisodeStore::open(&out).unwrap();
@@ -305,11 +292,11 @@ fn export_and_seeded_sample() {
     let (ok, _, err) = stvla(&[
         "data",
         "sample",
-        s(&src),
+        p(&src),
         "--episodes",
         "26",
         "--out",
-        s(&dir.path().join("d")),
+        p(&dir.path().join("d")),
     ]);
     assert!(!ok && err.contains("only 25"), "{err}");
 }

@@ -6,28 +6,15 @@
     reason = "integration-test helpers panic on failure"
 )]
 
+mod common;
+
+use common::{p, stvla};
+
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::Command;
 
 use st_model::candle_core::{DType, Device, Tensor};
 use st_model::checkpoint::{read_tensors, write_tensors};
-
-fn stvla(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_stvla"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().unwrap()
-}
 
 fn init(dir: &Path) {
     let (ok, _, err) = stvla(&[

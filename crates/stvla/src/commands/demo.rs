@@ -4,8 +4,9 @@
 
 use std::path::PathBuf;
 
-use super::eval::{env_config, evaluate, print_summary, Setting};
+use super::eval::{evaluate, print_summary, Setting};
 use super::policy::{default_checkpoint, StVlaArgs};
+use super::sim::env_config;
 use st_policy::TraceInput;
 
 /// The camera size the default checkpoint was trained at.
@@ -38,7 +39,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         Some(p) => p,
         None => default_checkpoint()?,
     };
-    let mut env = env_config(a.assets.as_deref());
+    let mut env = env_config("demo", a.assets.as_deref());
     (env.width, env.height) = IMAGE;
     let info = evaluate(&Setting {
         label: Some("ST-VLA (default checkpoint, traces C/30)".into()),

@@ -8,10 +8,10 @@ use anyhow::Context;
 use serde::Deserialize;
 use st_eval::run::{run_label, write_summary};
 use st_eval::{run_eval, EpisodeResult, EvalInfo, EvalPlan};
-use st_sim::{AssetSource, EnvConfig};
+use st_sim::EnvConfig;
 
 use super::policy::{default_checkpoint, PolicySource, StVlaArgs};
-use super::sim::{parse_episodes, parse_tasks};
+use super::sim::{env_config, parse_episodes, parse_tasks};
 
 /// Arguments of `stvla eval`.
 #[derive(clap::Args, Debug)]
@@ -88,7 +88,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 Some(p) => p,
                 None => default_checkpoint()?.display().to_string(),
             };
-            let mut env = env_config(r.assets.as_deref());
+            let mut env = env_config("eval", r.assets.as_deref());
             env.width = r.width;
             env.height = r.height;
             let info = evaluate(&Setting {
@@ -106,15 +106,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             print_summary(&r.out, &info);
             Ok(())
         }
-    }
-}
-
-pub(crate) fn env_config(assets: Option<&Path>) -> EnvConfig {
-    let source = AssetSource::resolve(assets);
-    eprintln!("stvla eval: {}", source.describe());
-    EnvConfig {
-        assets: source,
-        ..EnvConfig::default()
     }
 }
 
@@ -285,7 +276,7 @@ fn sweep(config: &Path) -> anyhow::Result<()> {
         "{}: no [[run]] table",
         config.display()
     );
-    let mut env = env_config(file.assets.as_deref());
+    let mut env = env_config("eval", file.assets.as_deref());
     env.width = file.width;
     env.height = file.height;
     let mut rows = Vec::new();

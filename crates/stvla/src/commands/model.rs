@@ -140,16 +140,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     dir.display()
                 );
             };
-            let unnorm_key = match unnorm_key {
-                Some(k) => k,
-                None if processor.statistics.len() == 1 => processor
-                    .statistics
-                    .keys()
-                    .next()
-                    .cloned()
-                    .unwrap_or_default(),
-                None => "bridge_orig/1.0.0".to_string(),
-            };
+            let unnorm_key = unnorm_key.unwrap_or_else(|| processor.default_unnorm_key());
             let text_ids = match text_ids {
                 Some(s) => s
                     .split(',')

@@ -116,14 +116,23 @@ struct ReplayArgs {
     out: PathBuf,
 }
 
-fn env(assets: Option<&Path>, width: usize, height: usize, render: bool) -> anyhow::Result<Env> {
+/// The simulator settings for `assets` (resolved as `AssetSource::resolve` does), saying which
+/// scenes are in use; `tool` names the command in that line.
+pub(crate) fn env_config(tool: &str, assets: Option<&Path>) -> EnvConfig {
     let source = AssetSource::resolve(assets);
-    eprintln!("stvla sim: {}", source.describe());
-    Ok(Env::new(EnvConfig {
+    eprintln!("stvla {tool}: {}", source.describe());
+    EnvConfig {
         assets: source,
+        ..EnvConfig::default()
+    }
+}
+
+fn env(assets: Option<&Path>, width: usize, height: usize, render: bool) -> anyhow::Result<Env> {
+    Ok(Env::new(EnvConfig {
         width,
         height,
         render,
+        ..env_config("sim", assets)
     })?)
 }
 
