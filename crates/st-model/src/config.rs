@@ -428,13 +428,31 @@ impl SpatialVlaConfig {
         }
     }
 
-    /// A preset by name: `spatialvla_4b` (or `spatialvla-4b`) or `tiny`.
+    /// A small SpatialVLA for CPU training of a default policy: [`Self::tiny`] with 112 px
+    /// images (64 tokens of 14x14 pixels) and a SigLIP of width 64, so that objects a few
+    /// centimetres wide cover whole patches.
+    #[must_use]
+    pub fn small() -> Self {
+        let tiny = Self::tiny();
+        Self {
+            vision_config: SiglipVisionConfig {
+                hidden_size: 64,
+                intermediate_size: 128,
+                image_size: 112,
+                ..tiny.vision_config
+            },
+            ..tiny
+        }
+    }
+
+    /// A preset by name: `spatialvla_4b` (or `spatialvla-4b`), `small` or `tiny`.
     pub fn preset(name: &str) -> Result<Self> {
         match name {
             "spatialvla_4b" | "spatialvla-4b" => Ok(Self::spatialvla_4b()),
+            "small" => Ok(Self::small()),
             "tiny" => Ok(Self::tiny()),
             other => Err(ModelError::Config(format!(
-                "unknown preset `{other}` (expected spatialvla_4b or tiny)"
+                "unknown preset `{other}` (expected spatialvla_4b, small or tiny)"
             ))),
         }
     }
@@ -507,6 +525,7 @@ mod tests {
     fn presets_validate_and_defaults_match_hf() {
         SpatialVlaConfig::spatialvla_4b().validate().unwrap();
         SpatialVlaConfig::tiny().validate().unwrap();
+        SpatialVlaConfig::small().validate().unwrap();
         let cfg: SpatialVlaConfig = parse_json(
             Path::new("c.json"),
             r#"{"vision_config": {}, "text_config": {"hidden_size": 2048}, "projection_dim": 2048}"#,

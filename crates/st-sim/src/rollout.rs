@@ -2,6 +2,7 @@
 //! in the reference rollouts' keys, and the `render` outputs (`rgb.png`, `depth_mm.png`,
 //! `seg.png`, `state.json`) in the formats of `simpler_reference/initial/`.
 
+use std::cell::RefCell;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -25,6 +26,9 @@ pub struct StepRecord {
     pub phase: String,
     /// The action sent.
     pub action: [f32; 7],
+    /// The expert's own action when the one sent was perturbed ([`run_noisy_expert`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<[f32; 7]>,
     /// Controller target after the action, base frame `[x,y,z,qw,qx,qy,qz]`.
     pub tcp_target_base: [f64; 7],
     /// Measured TCP pose, base frame.
@@ -73,6 +77,7 @@ fn record(
         t,
         phase: phase.to_string(),
         action: action.to_array(),
+        label: None,
         tcp_target_base: pose7(&s.tcp_target_base),
         tcp_base: pose7(&s.tcp_base),
         qpos: s.qpos,
@@ -153,6 +158,98 @@ pub fn run_expert(
         Ok((vec![a], e.phase_name()))
     };
     run_closed_loop(env, task, episode_id, seed, &mut controller, on_step)
+}
+
+/// Runs the scripted expert with Gaussian noise of standard deviation `sigma` metres added to
+/// each axis of every executed translation (DART-style data for imitation learning: the expert
+/// corrects the drift, so the episode visits states around its clean plan). Each step's
+/// [`StepRecord::label`] holds the expert's clean action. The noise is drawn from `seed` and
+/// `episode_id`, so equal inputs give bit-identical episodes.
+pub fn run_noisy_expert(
+    env: &mut Env,
+    task: Task,
+    episode_id: usize,
+    seed: u64,
+    sigma: f64,
+    on_step: Option<OnStep<'_>>,
+) -> Result<EpisodeRecord> {
+    if !(sigma.is_finite() && sigma >= 0.0) {
+        return Err(SimError::Invalid(format!(
+            "action noise must be a finite non-negative number of metres, got {sigma}"
+        )));
+    }
+    let labels = RefCell::new(Vec::<[f32; 7]>::new());
+    let mut noise = Gaussian::new(seed ^ (episode_id as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let mut expert: Option<Expert> = None;
+    let mut controller = |_: &Observation, s: &PrivilegedState| {
+        let st = ExpertState::from_privileged(s);
+        let e = expert.get_or_insert_with(|| Expert::new(&st, Params::for_task(task)));
+        let clean = e.act(&st.tcp_target_base).to_array();
+        labels.borrow_mut().push(clean);
+        let mut sent = clean;
+        for v in &mut sent[..3] {
+            *v += (sigma * noise.sample()) as f32;
+        }
+        Ok((vec![Action::from_array(sent)], e.phase_name()))
+    };
+    let mut user = on_step;
+    let mut labelled = |o: &Observation, r: &StepRecord| -> Result<()> {
+        let Some(cb) = user.as_mut() else {
+            return Ok(());
+        };
+        let mut r = r.clone();
+        r.label =
+            r.t.checked_sub(1)
+                .and_then(|i| labels.borrow().get(i).copied());
+        cb(o, &r)
+    };
+    let mut rec = run_closed_loop(
+        env,
+        task,
+        episode_id,
+        seed,
+        &mut controller,
+        Some(&mut labelled),
+    )?;
+    for (step, label) in rec.steps.iter_mut().zip(labels.borrow().iter()) {
+        step.label = Some(*label);
+    }
+    Ok(rec)
+}
+
+/// Standard normal samples from splitmix64 and the Box-Muller transform.
+struct Gaussian {
+    state: u64,
+    spare: Option<f64>,
+}
+
+impl Gaussian {
+    fn new(seed: u64) -> Self {
+        Self {
+            state: seed,
+            spare: None,
+        }
+    }
+
+    fn uniform(&mut self) -> f64 {
+        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        // In (0, 1]: never 0, so the logarithm below stays finite.
+        ((z >> 11) as f64 + 1.0) / 9_007_199_254_740_992.0
+    }
+
+    fn sample(&mut self) -> f64 {
+        if let Some(s) = self.spare.take() {
+            return s;
+        }
+        let r = (-2.0 * self.uniform().ln()).sqrt();
+        let a = std::f64::consts::TAU * self.uniform();
+        self.spare = Some(r * a.sin());
+        r * a.cos()
+    }
 }
 
 fn finish(task: Task, episode_id: usize, seed: u64, steps: Vec<StepRecord>) -> EpisodeRecord {

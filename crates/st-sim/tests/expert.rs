@@ -4,7 +4,7 @@
 
 mod common;
 
-use st_sim::rollout::run_expert;
+use st_sim::rollout::{run_expert, run_noisy_expert};
 use st_sim::{AssetSource, Env, EnvConfig, Task};
 
 #[test]
@@ -68,6 +68,52 @@ fn same_episode_and_seed_are_bit_identical() {
     let o2 = env.render_frame().unwrap();
     assert_eq!(a.steps, b.steps);
     assert_eq!(o1, o2);
+}
+
+#[test]
+fn noisy_expert_perturbs_the_sent_actions_and_labels_the_clean_ones() {
+    let Some(mut env) = common::env(false) else {
+        return;
+    };
+    let clean = run_expert(&mut env, Task::Carrot, 1, 0, None).unwrap();
+    let zero = run_noisy_expert(&mut env, Task::Carrot, 1, 0, 0.0, None).unwrap();
+    for (c, z) in clean.steps.iter().zip(&zero.steps) {
+        assert_eq!(c.action, z.action);
+        assert_eq!(z.label, Some(c.action));
+    }
+    let mut seen = Vec::new();
+    let mut cb = |_: &st_sim::Observation, r: &st_sim::rollout::StepRecord| {
+        seen.push(r.label);
+        Ok(())
+    };
+    let a = run_noisy_expert(&mut env, Task::Carrot, 1, 3, 0.004, Some(&mut cb)).unwrap();
+    assert_eq!(
+        seen.len(),
+        a.steps.len() + 1,
+        "the initial record and every step"
+    );
+    assert_eq!(seen[0], None);
+    let mut moved = 0;
+    for (s, l) in a.steps.iter().zip(&seen[1..]) {
+        let label = s.label.unwrap();
+        assert_eq!(Some(label), *l, "the callback saw the stored label");
+        assert_eq!(
+            s.action[3..],
+            label[3..],
+            "rotation and gripper are not perturbed"
+        );
+        let d: f32 = (0..3).map(|k| (s.action[k] - label[k]).abs()).sum();
+        assert!(d < 0.1, "step {}: noise {d} m", s.t);
+        moved += usize::from(d > 1e-4);
+    }
+    assert!(moved > a.steps.len() / 2, "only {moved} steps perturbed");
+    // The expert corrects the drift: still solved, and the same seed gives the same episode.
+    assert!(a.score.success, "noisy carrot episode 1 not solved");
+    let b = run_noisy_expert(&mut env, Task::Carrot, 1, 3, 0.004, None).unwrap();
+    assert_eq!(a.steps, b.steps);
+    let c = run_noisy_expert(&mut env, Task::Carrot, 1, 4, 0.004, None).unwrap();
+    assert_ne!(a.steps, c.steps, "another seed, other noise");
+    assert!(run_noisy_expert(&mut env, Task::Carrot, 1, 0, -1.0, None).is_err());
 }
 
 #[test]

@@ -153,3 +153,47 @@ fn checkpoint_eval_writes_videos_and_sweeps_combine() {
     let (ok, _, err) = stvla(&["eval", "sweep", sweep.to_str().unwrap()]);
     assert!(!ok && err.contains("sweep.toml"), "{err}");
 }
+
+#[test]
+fn demo_runs_the_default_checkpoint_on_every_task() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ck = tmp.path().join("tiny");
+    let (ok, _, err) = stvla(&["model", "init", "--preset", "tiny", "--out", common::p(&ck)]);
+    assert!(ok, "{err}");
+    let run = |default: &Path, out: &Path| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_stvla"))
+            .env("STVLA_DEFAULT_CHECKPOINT", default)
+            .args(["demo", "--out"])
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    // No checkpoint where the default should be: a clear error, nothing written.
+    let missing = tmp.path().join("nowhere");
+    let o = run(&missing, &tmp.path().join("x"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("no default checkpoint"),
+        "{err}"
+    );
+    assert!(!tmp.path().join("x").exists());
+
+    let out = tmp.path().join("demo");
+    let o = run(&ck, &out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("episode.gif"));
+    let v = info(&out);
+    assert_eq!(v["overall"]["n_episodes"], 4);
+    for t in ["spoon", "carrot", "stack", "eggplant"] {
+        assert_eq!(v["per_task"][t]["n_episodes"], 1, "{t}");
+        assert!(
+            out.join(format!("episodes/{t}_00/episode.gif")).is_file(),
+            "{t}"
+        );
+    }
+    let run_cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run_cfg["traces"], "c");
+    assert_eq!(run_cfg["buffer"], 30);
+    assert!(out.join("results.md").is_file() && out.join("chart.png").is_file());
+}

@@ -142,6 +142,38 @@ fn run_and_record_in_primitive_mode() {
     assert_eq!(ep.steps.len(), 60);
     assert!(ep.steps[0].depth.is_some());
     assert_eq!(ep.instruction, "stack the green block on the yellow block");
+    // Appending noisy demonstrations, successful ones only.
+    let o = stvla()
+        .env("STVLA_ASSETS", "")
+        .env("STVLA_SHARED", dir.path())
+        .args(["sim", "record", "--tasks", "carrot", "--episodes", "0,1"])
+        .args(["--width", "64", "--height", "48", "--seed", "3"])
+        .args(["--action-noise", "0.004", "--only-successful", "--out"])
+        .arg(&store)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let stored: usize = out
+        .split("stored ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no stored count in {out:?}"));
+    let sr: usize = out
+        .split("(SR ")
+        .nth(1)
+        .and_then(|r| r.split('/').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no SR in {out:?}"));
+    assert_eq!(stored, sr, "{out}");
+    let s = st_data::EpisodeStore::open(&store).unwrap();
+    assert_eq!(s.len(), 2 + stored);
+    for i in 2..s.len() {
+        let ep = s.read_episode(i).unwrap();
+        assert_eq!(ep.meta.extra["action_noise_m"], "0.004");
+        assert_eq!(ep.metrics["success"], st_core::episode::Metric::Bool(true));
+    }
 }
 
 #[test]

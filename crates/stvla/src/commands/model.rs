@@ -29,7 +29,7 @@ enum Command {
     },
     /// Write a random checkpoint in the HF layout.
     Init {
-        /// Preset: tiny or spatialvla_4b.
+        /// Preset: tiny, small or spatialvla_4b.
         #[arg(long, default_value = "tiny")]
         preset: String,
         /// Output directory.

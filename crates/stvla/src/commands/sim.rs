@@ -3,7 +3,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use st_sim::rollout::{load_actions, replay, replay_json, run_expert, write_render, StepRecord};
+use st_sim::rollout::{
+    load_actions, replay, replay_json, run_expert, run_noisy_expert, write_render, StepRecord,
+};
 use st_sim::{AssetSource, Env, EnvConfig, Task};
 
 use super::policy::{PolicySource, StVlaArgs};
@@ -55,6 +57,13 @@ struct RecordArgs {
     /// Leave depth out of the recorded steps.
     #[arg(long)]
     no_depth: bool,
+    /// Gaussian noise (metres, per axis) added to the expert's executed translations; the
+    /// stored actions are the expert's clean ones (DART-style data). 0 records the plain expert.
+    #[arg(long, default_value_t = 0.0)]
+    action_noise: f64,
+    /// Store only the episodes the expert completed (success).
+    #[arg(long)]
+    only_successful: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -230,7 +239,7 @@ fn record(assets: Option<&Path>, a: &RecordArgs) -> anyhow::Result<()> {
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let (mut n_sr, mut n_gcs) = (0usize, 0usize);
+    let (mut n_sr, mut n_gcs, mut n_stored) = (0usize, 0usize, 0usize);
     for &task in &tasks {
         for &id in &ids {
             bar.set_message(format!("{} {id}", task.alias()));
@@ -244,6 +253,10 @@ fn record(assets: Option<&Path>, a: &RecordArgs) -> anyhow::Result<()> {
             meta.extra
                 .insert("assets".into(), env.config().assets.describe());
             meta.extra.insert("policy".into(), "scripted".into());
+            if a.action_noise > 0.0 {
+                meta.extra
+                    .insert("action_noise_m".into(), a.action_noise.to_string());
+            }
             let mut ep = Episode::new(task.instruction(), meta);
             let mut pending: Option<st_sim::Observation> = None;
             let no_depth = a.no_depth;
@@ -252,7 +265,7 @@ fn record(assets: Option<&Path>, a: &RecordArgs) -> anyhow::Result<()> {
                 if let Some(prev) = pending.take() {
                     let mut step = Step::new(
                         prev.rgb.clone(),
-                        st_core::Action::from_array(r.action),
+                        st_core::Action::from_array(r.label.unwrap_or(r.action)),
                         st_eval::closed_loop::ee_state(&prev),
                     );
                     if !no_depth {
@@ -276,7 +289,17 @@ fn record(assets: Option<&Path>, a: &RecordArgs) -> anyhow::Result<()> {
                 pending = Some(obs.clone());
                 Ok(())
             };
-            let rec = run_expert(&mut env, task, id, a.seed, Some(&mut cb))?;
+            let rec = if a.action_noise > 0.0 {
+                run_noisy_expert(&mut env, task, id, a.seed, a.action_noise, Some(&mut cb))?
+            } else {
+                run_expert(&mut env, task, id, a.seed, Some(&mut cb))?
+            };
+            n_sr += usize::from(rec.score.success);
+            n_gcs += usize::from(rec.score.grasped);
+            bar.inc(1);
+            if a.only_successful && !rec.score.success {
+                continue;
+            }
             let cam = if task.is_sink() {
                 st_sim::camera::Camera::sink()
             } else {
@@ -290,15 +313,13 @@ fn record(assets: Option<&Path>, a: &RecordArgs) -> anyhow::Result<()> {
             ep.metrics
                 .insert("grasped".into(), Metric::Bool(rec.score.grasped));
             store.write_episode(&ep)?;
-            n_sr += usize::from(rec.score.success);
-            n_gcs += usize::from(rec.score.grasped);
-            bar.inc(1);
+            n_stored += 1;
         }
     }
     bar.finish_and_clear();
     let n = tasks.len() * ids.len();
     println!(
-        "recorded {n} episodes into {} (SR {n_sr}/{n}, GCS {n_gcs}/{n})",
+        "ran {n} episodes, stored {n_stored} into {} (SR {n_sr}/{n}, GCS {n_gcs}/{n})",
         a.out.display()
     );
     Ok(())

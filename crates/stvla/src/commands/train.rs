@@ -46,7 +46,7 @@ struct RunArgs {
     /// Base checkpoint directory (HF layout) to fine-tune (LoRA by default).
     #[arg(long, conflicts_with = "preset")]
     base: Option<PathBuf>,
-    /// Train a random model of this preset (tiny) from scratch (all parameters by default).
+    /// Train a random model of this preset (tiny or small) from scratch (all parameters by default).
     #[arg(long)]
     preset: Option<String>,
     /// Seed of the preset's random weights.
@@ -152,7 +152,7 @@ impl RunArgs {
             bail!("--data STORE is required (or use `stvla train resume RUN`)");
         };
         if self.base.is_none() && self.preset.is_none() {
-            bail!("give --base DIR (fine-tune a checkpoint) or --preset tiny (train from scratch)");
+            bail!("give --base DIR (fine-tune a checkpoint) or --preset tiny|small (train from scratch)");
         }
         let mode = match self.mode.as_deref() {
             None if self.base.is_some() => TrainMode::Lora,
