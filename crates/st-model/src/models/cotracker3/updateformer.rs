@@ -1,0 +1,226 @@
+//! The `EfficientUpdateFormer` of CoTracker3 (upstream `cotracker.py`: `EfficientUpdateFormer`,
+//! `CrossAttnBlock`; `blocks.py`: `Attention`, `AttnBlock`, `Mlp`): time attention along each
+//! track, and space attention through virtual tracks (virtual <- points, virtual <-> virtual,
+//! points <- virtual), then linear heads for (dx, dy) and (visibility, confidence) logits.
+
+use candle_core::{DType, Module, Result, Tensor, D};
+use candle_nn::{Linear, VarBuilder};
+
+/// `nn.Linear` applied to the last dimension of any-rank input (flattened to 2-D first).
+pub(crate) fn linear_nd(l: &Linear, x: &Tensor) -> Result<Tensor> {
+    let dims = x.dims().to_vec();
+    let k = dims[dims.len() - 1];
+    let m: usize = dims[..dims.len() - 1].iter().product();
+    let y = l.forward(&x.contiguous()?.reshape((m, k))?)?;
+    let mut out = dims;
+    let last = out.len() - 1;
+    out[last] = y.dim(1)?;
+    y.reshape(out)
+}
+
+/// LayerNorm over the last dimension without affine parameters.
+fn norm_plain(x: &Tensor, eps: f32) -> Result<Tensor> {
+    let d = x.dim(D::Minus1)?;
+    let ones = Tensor::ones(d, DType::F32, x.device())?;
+    let zeros = Tensor::zeros(d, DType::F32, x.device())?;
+    candle_nn::ops::layer_norm(&x.contiguous()?, &ones, &zeros, eps)
+}
+
+/// timm-style `Mlp` with tanh-approximated GELU (`mlp.fc1`, `mlp.fc2`).
+#[derive(Clone, Debug)]
+struct Mlp {
+    fc1: Linear,
+    fc2: Linear,
+}
+
+impl Mlp {
+    fn new(dim: usize, hidden: usize, vb: &VarBuilder) -> Result<Self> {
+        Ok(Self {
+            fc1: candle_nn::linear(dim, hidden, vb.pp("fc1"))?,
+            fc2: candle_nn::linear(hidden, dim, vb.pp("fc2"))?,
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        linear_nd(&self.fc2, &linear_nd(&self.fc1, x)?.gelu()?)
+    }
+}
+
+/// Multi-head attention with `to_q`, `to_kv` (keys then values) and `to_out`.
+#[derive(Clone, Debug)]
+struct Attention {
+    to_q: Linear,
+    to_kv: Linear,
+    to_out: Linear,
+    heads: usize,
+}
+
+impl Attention {
+    fn new(dim: usize, heads: usize, vb: &VarBuilder) -> Result<Self> {
+        Ok(Self {
+            to_q: candle_nn::linear(dim, dim, vb.pp("to_q"))?,
+            to_kv: candle_nn::linear(dim, 2 * dim, vb.pp("to_kv"))?,
+            to_out: candle_nn::linear(dim, dim, vb.pp("to_out"))?,
+            heads,
+        })
+    }
+
+    /// `x` [B, L1, C] attends to `context` [B, L2, C].
+    fn forward(&self, x: &Tensor, context: &Tensor) -> Result<Tensor> {
+        let (b, l1, c) = x.dims3()?;
+        let l2 = context.dim(1)?;
+        let h = self.heads;
+        let dh = c / h;
+        let q = linear_nd(&self.to_q, x)?
+            .reshape((b, l1, h, dh))?
+            .transpose(1, 2)?
+            .contiguous()?;
+        let kv = linear_nd(&self.to_kv, context)?;
+        let k = kv
+            .narrow(2, 0, c)?
+            .reshape((b, l2, h, dh))?
+            .transpose(1, 2)?
+            .contiguous()?;
+        let v = kv
+            .narrow(2, c, c)?
+            .reshape((b, l2, h, dh))?
+            .transpose(1, 2)?
+            .contiguous()?;
+        let scale = (dh as f64).powf(-0.5);
+        let sim = (q.matmul(&k.t()?)? * scale)?;
+        let attn = candle_nn::ops::softmax_last_dim(&sim)?;
+        let out = attn
+            .matmul(&v)?
+            .transpose(1, 2)?
+            .contiguous()?
+            .reshape((b, l1, c))?;
+        linear_nd(&self.to_out, &out)
+    }
+}
+
+/// `AttnBlock`: pre-norm self-attention and MLP, both residual.
+#[derive(Clone, Debug)]
+struct AttnBlock {
+    attn: Attention,
+    mlp: Mlp,
+}
+
+impl AttnBlock {
+    fn new(dim: usize, heads: usize, hidden: usize, vb: &VarBuilder) -> Result<Self> {
+        Ok(Self {
+            attn: Attention::new(dim, heads, &vb.pp("attn"))?,
+            mlp: Mlp::new(dim, hidden, &vb.pp("mlp"))?,
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let n = norm_plain(x, 1e-6)?;
+        let x = (x + self.attn.forward(&n, &n)?)?;
+        let n = norm_plain(&x, 1e-6)?;
+        x + self.mlp.forward(&n)?
+    }
+}
+
+/// `CrossAttnBlock`: `x` attends to the affine-LayerNorm'ed `context`, then MLP.
+#[derive(Clone, Debug)]
+struct CrossAttnBlock {
+    norm_context: candle_nn::LayerNorm,
+    cross_attn: Attention,
+    mlp: Mlp,
+}
+
+impl CrossAttnBlock {
+    fn new(dim: usize, heads: usize, hidden: usize, vb: &VarBuilder) -> Result<Self> {
+        Ok(Self {
+            norm_context: candle_nn::layer_norm(dim, 1e-5, vb.pp("norm_context"))?,
+            cross_attn: Attention::new(dim, heads, &vb.pp("cross_attn"))?,
+            mlp: Mlp::new(dim, hidden, &vb.pp("mlp"))?,
+        })
+    }
+
+    fn forward(&self, x: &Tensor, context: &Tensor) -> Result<Tensor> {
+        let ctx = self.norm_context.forward(&context.contiguous()?)?;
+        let n = norm_plain(x, 1e-6)?;
+        let x = (x + self.cross_attn.forward(&n, &ctx)?)?;
+        let n = norm_plain(&x, 1e-6)?;
+        x + self.mlp.forward(&n)?
+    }
+}
+
+/// `EfficientUpdateFormer(space_depth, time_depth, input_dim, hidden_size, output_dim=4,
+/// num_virtual_tracks, linear_layer_for_vis_conf=True)` (`updateformer`).
+#[derive(Clone, Debug)]
+pub struct EfficientUpdateFormer {
+    input_transform: Linear,
+    flow_head: Linear,
+    vis_conf_head: Linear,
+    virual_tracks: Tensor,
+    time_blocks: Vec<AttnBlock>,
+    space_virtual_blocks: Vec<AttnBlock>,
+    space_point2virtual_blocks: Vec<CrossAttnBlock>,
+    space_virtual2point_blocks: Vec<CrossAttnBlock>,
+}
+
+impl EfficientUpdateFormer {
+    /// Builds the update transformer from `cfg` (names as upstream, including its `virual_tracks`).
+    pub fn new(cfg: &super::CoTrackerConfig, vb: VarBuilder) -> Result<Self> {
+        let d = cfg.hidden_size;
+        let hidden = d * cfg.mlp_ratio;
+        let heads = cfg.num_heads;
+        let blocks = |name: &str, n: usize| -> Result<Vec<AttnBlock>> {
+            (0..n)
+                .map(|i| AttnBlock::new(d, heads, hidden, &vb.pp(name).pp(i.to_string())))
+                .collect()
+        };
+        let cross = |name: &str, n: usize| -> Result<Vec<CrossAttnBlock>> {
+            (0..n)
+                .map(|i| CrossAttnBlock::new(d, heads, hidden, &vb.pp(name).pp(i.to_string())))
+                .collect()
+        };
+        Ok(Self {
+            input_transform: candle_nn::linear(cfg.input_dim(), d, vb.pp("input_transform"))?,
+            flow_head: candle_nn::linear(d, 2, vb.pp("flow_head"))?,
+            vis_conf_head: candle_nn::linear(d, 2, vb.pp("vis_conf_head"))?,
+            virual_tracks: vb.get((1, cfg.num_virtual_tracks, 1, d), "virual_tracks")?,
+            time_blocks: blocks("time_blocks", cfg.time_depth)?,
+            space_virtual_blocks: blocks("space_virtual_blocks", cfg.space_depth)?,
+            space_point2virtual_blocks: cross("space_point2virtual_blocks", cfg.space_depth)?,
+            space_virtual2point_blocks: cross("space_virtual2point_blocks", cfg.space_depth)?,
+        })
+    }
+
+    /// Updates [N, T, 4] = (dx, dy, dvis, dconf) of tokens `x` [N, T, input_dim] (one video).
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let (n, t, _) = x.dims3()?;
+        let tokens = linear_nd(&self.input_transform, x)?;
+        let d = tokens.dim(2)?;
+        let nv = self.virual_tracks.dim(1)?;
+        let virt = self
+            .virual_tracks
+            .reshape((nv, 1, d))?
+            .broadcast_as((nv, t, d))?
+            .contiguous()?;
+        let mut tokens = Tensor::cat(&[tokens, virt], 0)?; // [N+V, T, D]
+        let every = self.time_blocks.len() / self.space_virtual_blocks.len().max(1);
+        let mut j = 0;
+        for (i, tb) in self.time_blocks.iter().enumerate() {
+            tokens = tb.forward(&tokens)?;
+            if j < self.space_virtual_blocks.len() && i % every.max(1) == 0 {
+                let space = tokens.transpose(0, 1)?.contiguous()?; // [T, N+V, D]
+                let points = space.narrow(1, 0, n)?.contiguous()?;
+                let virt = space.narrow(1, n, nv)?.contiguous()?;
+                let virt = self.space_virtual2point_blocks[j].forward(&virt, &points)?;
+                let virt = self.space_virtual_blocks[j].forward(&virt)?;
+                let points = self.space_point2virtual_blocks[j].forward(&points, &virt)?;
+                tokens = Tensor::cat(&[points, virt], 1)?
+                    .transpose(0, 1)?
+                    .contiguous()?;
+                j += 1;
+            }
+        }
+        let points = tokens.narrow(0, 0, n)?;
+        let flow = linear_nd(&self.flow_head, &points)?;
+        let vis_conf = linear_nd(&self.vis_conf_head, &points)?;
+        Tensor::cat(&[flow, vis_conf], 2)
+    }
+}
