@@ -16,6 +16,7 @@ pub mod action_tokenizer;
 pub mod byte_tokenizer;
 pub mod checkpoint;
 pub mod config;
+pub mod cotracker;
 pub mod ensemble;
 pub mod error;
 pub mod init;

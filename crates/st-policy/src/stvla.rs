@@ -8,6 +8,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 use st_core::Rgb8Image;
 use st_model::act::{act, ActRequest};
+use st_model::cotracker::CoTrackerTracker;
 use st_model::ensemble::ChunkEnsembler;
 use st_model::processor::ProcessorConfig;
 use st_model::prompt::InputMode;
@@ -85,8 +86,10 @@ pub struct StVlaConfig {
     pub traces: TraceInput,
     /// The Spatial Traces pipeline (its depth variant is set from [`StVlaConfig::traces`]).
     pub pipeline: SpatialTracesConfig,
-    /// Tracker settings.
+    /// Lucas–Kanade settings (used when `tracker` is `None`).
     pub lk: LkConfig,
+    /// CoTracker3 instead of Lucas–Kanade (window mode over the buffer); cloning shares the weights.
+    pub tracker: Option<CoTrackerTracker>,
     /// Dataset statistics key for un-normalisation; `None` takes the only one, else
     /// `bridge_orig/1.0.0`.
     pub unnorm_key: Option<String>,
@@ -103,6 +106,7 @@ impl Default for StVlaConfig {
             traces: TraceInput::C,
             pipeline: SpatialTracesConfig::default(),
             lk: LkConfig::default(),
+            tracker: None,
             unnorm_key: None,
             ensemble: true,
             separator: 108,
@@ -198,10 +202,11 @@ impl StVlaPolicy {
             if let Some(v) = cfg.traces.depth_variant() {
                 pc.depth.variant = v;
             }
-            Some(
-                SpatialTraces::new(pc, cfg.lk)
-                    .map_err(|e| PolicyError::Setup(format!("spatial traces: {e}")))?,
-            )
+            let pipeline = match &cfg.tracker {
+                Some(t) => SpatialTraces::with_tracker(pc, Box::new(t.clone())),
+                None => SpatialTraces::new(pc, cfg.lk),
+            };
+            Some(pipeline.map_err(|e| PolicyError::Setup(format!("spatial traces: {e}")))?)
         };
         let chunk = shared.processor.action_chunk_size;
         Ok(Self {

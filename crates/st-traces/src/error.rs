@@ -20,6 +20,14 @@ pub enum TraceError {
     /// A parameter or input is not usable.
     #[error("{0}")]
     Invalid(String),
+    /// A point tracker (for example a learned model) failed.
+    #[error("tracker {tracker}: {message}")]
+    Tracker {
+        /// The tracker's name (`"cotracker3"`).
+        tracker: String,
+        /// What went wrong.
+        message: String,
+    },
     /// An error from `st-core` (file I/O, image decoding).
     #[error(transparent)]
     Core(#[from] st_core::CoreError),

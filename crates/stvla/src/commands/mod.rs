@@ -9,4 +9,5 @@ pub mod serve;
 pub mod sim;
 pub mod trace;
 pub mod track;
+pub mod tracker;
 pub mod train;

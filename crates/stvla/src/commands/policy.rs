@@ -31,6 +31,9 @@ pub struct StVlaArgs {
     /// Seed of the trace sampling (set by `stvla eval --seed`).
     #[arg(skip)]
     pub seed: u64,
+    /// The point tracker of the Spatial Traces.
+    #[command(flatten)]
+    pub tracker: super::tracker::TrackerArgs,
 }
 
 fn parse_traces(s: &str) -> Result<TraceInput, String> {
@@ -38,8 +41,8 @@ fn parse_traces(s: &str) -> Result<TraceInput, String> {
 }
 
 impl StVlaArgs {
-    /// The policy configuration.
-    pub fn config(&self) -> StVlaConfig {
+    /// The policy configuration (loads the CoTracker3 weights when that tracker is chosen).
+    pub fn config(&self) -> anyhow::Result<StVlaConfig> {
         let mut cfg = StVlaConfig {
             traces: self.traces,
             ensemble: !self.no_ensemble,
@@ -48,7 +51,8 @@ impl StVlaArgs {
         };
         cfg.pipeline.buffer = self.buffer;
         cfg.pipeline.select.seed = self.seed;
-        cfg
+        cfg.tracker = self.tracker.cotracker()?;
+        Ok(cfg)
     }
 }
 
@@ -140,7 +144,7 @@ impl PolicySource {
                     StVlaModel::load(dir)
                         .with_context(|| format!("loading checkpoint {}", dir.display()))?,
                 );
-                let cfg = st.config();
+                let cfg = st.config()?;
                 // Fail now, not at the first connection, when the settings are wrong.
                 StVlaPolicy::new(model.clone(), cfg.clone())?;
                 Arc::new(move || {

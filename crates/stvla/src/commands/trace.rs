@@ -58,9 +58,13 @@ pub struct Args {
     /// Trace-to-depth variant: a (own frame's depth), b (previous depth), c (nearest depth).
     #[arg(long, default_value = "c")]
     pub variant: DepthVariant,
-    /// Tracker mode: streaming (one frame per step) or window (re-track the buffer each step).
+    /// Tracker mode: streaming (one frame per step) or window (re-track the buffer each step);
+    /// CoTracker3 always runs in window mode.
     #[arg(long, default_value = "streaming")]
     pub tracker_mode: TrackerMode,
+    /// Which tracker (Lucas–Kanade or CoTracker3).
+    #[command(flatten)]
+    pub tracker: super::tracker::TrackerArgs,
     /// Query grid points per side (30 = 900 points).
     #[arg(long, default_value_t = 30)]
     pub grid_size: usize,
@@ -317,7 +321,10 @@ pub fn run(args: Args) -> Result<()> {
         line_width: args.line_width,
         ..RgbRenderConfig::default()
     };
-    let mut pipeline = SpatialTraces::new(cfg.clone(), lk)?;
+    let mut pipeline = match args.tracker.cotracker()? {
+        Some(t) => SpatialTraces::with_tracker(cfg.clone(), Box::new(t))?,
+        None => SpatialTraces::new(cfg.clone(), lk)?,
+    };
     let out = &args.out;
     for sub in ["rgb", "depth_vis", "depth_mm", "traces"] {
         std::fs::create_dir_all(out.join(sub)).with_context(|| {

@@ -1,11 +1,12 @@
 //! `stvla track`: track given query points through a folder of frames with pyramidal
-//! Lucas–Kanade (window mode) and write the tracks as JSON.
+//! Lucas–Kanade or CoTracker3 (`--tracker`, window mode) and write the tracks as JSON.
 //!
 //! Input `--queries`: `{"points": [[x, y], ...]}`, pixel positions on the first frame (pixel
 //! centres at integer coordinates). Output `--out`:
 //! `{"tracks": [[[x, y], ...] per point], "visible": [[bool, ...] per point]}`, one entry per
 //! frame; a point lost once (forward–backward or appearance check failed, or it left the image)
-//! stays not visible and keeps its last visible position.
+//! stays not visible and keeps its last visible position (Lucas–Kanade); CoTracker3 gives its
+//! estimate in every frame and marks it visible where `vis * conf > 0.6`.
 
 use std::path::{Path, PathBuf};
 
@@ -41,6 +42,9 @@ pub struct Args {
     /// Minimum normalised cross-correlation of a point's window between frames; -1 disables.
     #[arg(long, default_value_t = 0.8, allow_hyphen_values = true)]
     pub min_ncc: f32,
+    /// Which tracker.
+    #[command(flatten)]
+    pub tracker: super::tracker::TrackerArgs,
 }
 
 /// The query file.
@@ -142,9 +146,13 @@ pub fn run(args: Args) -> Result<()> {
     let files = list_frames(&args.frames)?;
     let frames = load_frames(&files)?;
     let refs: Vec<&Rgb8Image> = frames.iter().collect();
-    let tracks = LucasKanade::new(cfg)
+    let mut tracker: Box<dyn PointTracker> = match args.tracker.cotracker()? {
+        Some(t) => Box::new(t),
+        None => Box::new(LucasKanade::new(cfg)),
+    };
+    let tracks = tracker
         .track(&refs, &queries)
-        .with_context(|| format!("tracking {}", args.frames.display()))?;
+        .with_context(|| format!("tracking {} with {}", args.frames.display(), tracker.name()))?;
     let out = TrackFile {
         tracks: tracks.points,
         visible: tracks.visible,

@@ -295,8 +295,17 @@ impl CoTracker3 {
         let r = cfg.corr_radius;
         let d2 = (2 * r + 1) * (2 * r + 1);
 
+        let prof = std::env::var_os("STVLA_PROFILE_COTRACKER").is_some();
+        let mut clock = std::time::Instant::now();
+        let mut lap = |what: &str| {
+            if prof {
+                eprintln!("cotracker3 {what}: {:.2} s", clock.elapsed().as_secs_f64());
+                clock = std::time::Instant::now();
+            }
+        };
         // Feature pyramid.
         let fmaps = self.features(video, dbg.as_deref_mut())?;
+        lap("fnet");
         let mut levels = vec![Level::from_tchw(&fmaps)?];
         for _ in 1..cfg.corr_levels {
             let next = corr::avg_pool2(&levels[levels.len() - 1]);
@@ -362,6 +371,7 @@ impl CoTracker3 {
                 n0 = n1;
             }
             let corr_embs = Tensor::cat(&parts, 0)?.reshape((n, t, cfg.corr_levels * 256))?;
+            lap("correlation");
 
             // Displacement encoding and the vis / conf logits.
             let mut extra = vec![0f32; n * t * 86];
@@ -410,7 +420,9 @@ impl CoTracker3 {
                     d.updateformer_in_iter0 = Some(x.clone());
                 }
             }
+            lap("inputs");
             let delta = self.updateformer.forward(&x)?;
+            lap("updateformer");
             let dv = delta.flatten_all()?.to_vec1::<f32>()?;
             for k in 0..n * t {
                 coords[2 * k] += dv[4 * k];

@@ -1,0 +1,75 @@
+//! CoTracker3 offline speed (see BENCHMARKS.md, `## CoTracker3`): one window of T frames of
+//! 256x256, resized to the model resolution (384x512) as the upstream predictor does, a 30x30
+//! grid of queries on frame 0 (900 points, no support grid, as the upstream reference run),
+//! 6 refinements, with the fixture's formula weights (speed does not depend on the values).
+//!
+//! `cargo run --release -p st-model --example bench_cotracker -- 16 30` prints, per window
+//! length, the CPU seconds and wall seconds of one run (minimum over `REPS`, default 1).
+
+use std::time::Instant;
+
+use st_core::Rgb8Image;
+use st_model::candle_core::Device;
+use st_model::cotracker::CoTrackerTracker;
+use st_model::models::cotracker3::{formula_weights, CoTracker3, CoTrackerConfig};
+use st_traces::{grid_queries, GridConfig, PointTracker};
+
+fn cpu_seconds() -> f64 {
+    // utime + stime of this process from /proc/self/stat (clock ticks of 1/100 s).
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let rest = s.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ut: f64 = f.get(11).and_then(|v| v.parse().ok()).unwrap_or(0.0);
+    let st: f64 = f.get(12).and_then(|v| v.parse().ok()).unwrap_or(0.0);
+    (ut + st) / 100.0
+}
+
+/// A deterministic textured frame that drifts by one pixel per frame.
+fn frame(t: usize, size: usize) -> Rgb8Image {
+    let mut img = Rgb8Image::new(size, size);
+    for y in 0..size {
+        for x in 0..size {
+            let (xs, ys) = (x + t, y + t / 2);
+            let i = (y * size + x) * 3;
+            img.data[i] = ((xs * 7 + ys * 3) % 256) as u8;
+            img.data[i + 1] = (((xs / 8) ^ (ys / 8)) * 37 % 256) as u8;
+            img.data[i + 2] = ((xs * ys / 5) % 256) as u8;
+        }
+    }
+    img
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let reps: usize = std::env::var("REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+    let lens: Vec<usize> = if args.is_empty() {
+        vec![16, 30]
+    } else {
+        args.iter().map(|a| a.parse()).collect::<Result<_, _>>()?
+    };
+    let cfg = CoTrackerConfig::offline();
+    let dev = Device::Cpu;
+    let model = CoTracker3::from_tensors(&cfg, formula_weights(&cfg, &dev)?, &dev)?;
+    let mut tracker = CoTrackerTracker::new(model).with_support_grid(0);
+    let size = 256;
+    let queries = grid_queries(size, size, &GridConfig::default());
+    for t in lens {
+        let frames: Vec<Rgb8Image> = (0..t).map(|i| frame(i, size)).collect();
+        let refs: Vec<&Rgb8Image> = frames.iter().collect();
+        let mut best = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..reps {
+            let (c0, w0) = (cpu_seconds(), Instant::now());
+            let tracks = tracker.track(&refs, &queries)?;
+            let (c, w) = (cpu_seconds() - c0, w0.elapsed().as_secs_f64());
+            assert_eq!(tracks.len(), queries.len());
+            best = (best.0.min(c), best.1.min(w));
+        }
+        println!(
+            "cotracker3 window T={t} N={} iters=6 res=384x512: cpu {:.1} s, wall {:.1} s",
+            queries.len(),
+            best.0,
+            best.1
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,79 @@
+//! The point-tracker options shared by `trace`, `track` and the ST-VLA policy (`serve`,
+//! `sim run`, `eval`, `demo`): Lucas–Kanade, or CoTracker3 offline from converted weights.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use st_model::cotracker::CoTrackerTracker;
+use st_model::models::cotracker3::CoTrackerConfig;
+
+/// Which point tracker.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum TrackerKind {
+    /// Pyramidal Lucas–Kanade (no weights).
+    #[default]
+    Lk,
+    /// CoTracker3 offline (window mode, needs `--tracker-weights`).
+    Cotracker3,
+}
+
+/// Tracker selection.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrackerArgs {
+    /// Point tracker: lk (pyramidal Lucas–Kanade) or cotracker3 (the paper's learned tracker,
+    /// window mode; needs --tracker-weights).
+    #[arg(long, value_enum, default_value_t = TrackerKind::Lk)]
+    pub tracker: TrackerKind,
+    /// CoTracker3 weights as safetensors (convert `scaled_offline.pth` with
+    /// `stvla model convert-cotracker IN.pth OUT.safetensors`).
+    #[arg(long, value_name = "FILE")]
+    pub tracker_weights: Option<PathBuf>,
+    /// CoTracker3 model resolution HxW that videos are resized to (the released checkpoint's
+    /// is 384x512).
+    #[arg(long, default_value = "384x512", value_name = "HxW", value_parser = parse_resolution)]
+    pub tracker_resolution: (usize, usize),
+}
+
+fn parse_resolution(s: &str) -> Result<(usize, usize), String> {
+    let err = || format!("expected HxW with multiples of 32 (for example 384x512), got {s:?}");
+    let (h, w) = s.split_once('x').ok_or_else(err)?;
+    let h: usize = h.trim().parse().map_err(|_| err())?;
+    let w: usize = w.trim().parse().map_err(|_| err())?;
+    if h == 0 || w == 0 || h % 32 != 0 || w % 32 != 0 {
+        return Err(err());
+    }
+    Ok((h, w))
+}
+
+impl TrackerArgs {
+    /// The CoTracker3 tracker when `--tracker cotracker3`, loaded from `--tracker-weights`;
+    /// `None` for Lucas–Kanade.
+    pub fn cotracker(&self) -> Result<Option<CoTrackerTracker>> {
+        match self.tracker {
+            TrackerKind::Lk => {
+                if let Some(w) = &self.tracker_weights {
+                    bail!(
+                        "--tracker-weights {} is only used with --tracker cotracker3",
+                        w.display()
+                    );
+                }
+                Ok(None)
+            }
+            TrackerKind::Cotracker3 => {
+                let Some(w) = &self.tracker_weights else {
+                    bail!(
+                        "--tracker cotracker3 needs --tracker-weights FILE (safetensors; convert \
+                         the upstream .pth with `stvla model convert-cotracker IN.pth OUT.safetensors`)"
+                    );
+                };
+                let cfg = CoTrackerConfig {
+                    model_resolution: self.tracker_resolution,
+                    ..CoTrackerConfig::offline()
+                };
+                let t = CoTrackerTracker::load(w, &cfg)
+                    .with_context(|| format!("loading CoTracker3 weights {}", w.display()))?;
+                Ok(Some(t))
+            }
+        }
+    }
+}
