@@ -25,17 +25,6 @@ pub(crate) struct Level {
 }
 
 impl Level {
-    /// Builds a level from features [T, C, H, W].
-    pub(crate) fn from_tchw(f: &Tensor) -> Result<Self> {
-        let (t, c, h, w) = f.dims4()?;
-        let data = f
-            .permute((0, 2, 3, 1))?
-            .contiguous()?
-            .flatten_all()?
-            .to_vec1::<f32>()?;
-        Ok(Self { t, h, w, c, data })
-    }
-
     /// Adds `weight` times the bilinear sample at pixel `(x, y)` of frame `t` to `out` (length C).
     #[inline]
     fn sample_into(&self, t: usize, x: f32, y: f32, out: &mut [f32]) {

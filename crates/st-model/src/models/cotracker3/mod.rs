@@ -244,23 +244,49 @@ impl CoTracker3 {
         Ok((out, dbg))
     }
 
-    /// L2-normalised features [T, C, H/4, W/4] of `video` (frame by frame, to bound memory).
-    fn features(&self, video: &Tensor, mut dbg: Option<&mut ForwardDebug>) -> CResult<Tensor> {
-        let t = video.dim(0)?;
-        let mut maps = Vec::with_capacity(t);
+    /// Level 0 of the pyramid: L2-normalised features `[T][H/4][W/4][C]` of `video` (frame by
+    /// frame, to bound memory).
+    fn features(&self, video: &Tensor, mut dbg: Option<&mut ForwardDebug>) -> Result<Level> {
+        let (t, c, h, w) = video.dims4()?;
+        let mut level: Option<Level> = None;
         for i in 0..t {
-            let frame = video.narrow(0, i, 1)?.to_dtype(DType::F32)?;
-            let frame = ((frame / 127.5)? - 1.0)?;
-            let f = self.fnet.forward(&frame)?;
+            let data = video
+                .get(i)?
+                .to_dtype(DType::F32)?
+                .permute((1, 2, 0))?
+                .contiguous()?
+                .flatten_all()?
+                .to_vec1::<f32>()?
+                .into_iter()
+                .map(|v| 2.0 * (v / 255.0) - 1.0)
+                .collect();
+            let mut f = self.fnet.forward_hwc(&fnet::Fm { h, w, c, data })?;
             if i == 0 {
                 if let Some(d) = dbg.as_deref_mut() {
-                    d.fnet_frame0 = Some(f.squeeze(0)?);
+                    let raw = Tensor::from_vec(f.data.clone(), (f.h, f.w, f.c), &self.device)?;
+                    d.fnet_frame0 = Some(raw.permute((2, 0, 1))?.contiguous()?);
                 }
             }
-            let norm = f.sqr()?.sum_keepdim(1)?.maximum(1e-12)?.sqrt()?;
-            maps.push(f.broadcast_div(&norm)?);
+            for px in f.data.chunks_mut(f.c) {
+                let ss: f32 = px.iter().map(|v| v * v).sum();
+                let norm = ss.max(1e-12).sqrt();
+                for v in px.iter_mut() {
+                    *v /= norm;
+                }
+            }
+            let lvl = level.get_or_insert_with(|| Level {
+                t,
+                h: f.h,
+                w: f.w,
+                c: f.c,
+                data: Vec::with_capacity(t * f.h * f.w * f.c),
+            });
+            lvl.data.extend_from_slice(&f.data);
         }
-        Tensor::cat(&maps, 0)
+        level.ok_or_else(|| ModelError::Input {
+            name: "video".into(),
+            message: "expected at least one frame".into(),
+        })
     }
 
     fn run(
@@ -304,9 +330,8 @@ impl CoTracker3 {
             }
         };
         // Feature pyramid.
-        let fmaps = self.features(video, dbg.as_deref_mut())?;
+        let mut levels = vec![self.features(video, dbg.as_deref_mut())?];
         lap("fnet");
-        let mut levels = vec![Level::from_tchw(&fmaps)?];
         for _ in 1..cfg.corr_levels {
             let next = corr::avg_pool2(&levels[levels.len() - 1]);
             levels.push(next);

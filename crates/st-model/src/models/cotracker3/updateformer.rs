@@ -69,33 +69,53 @@ impl Attention {
     fn forward(&self, x: &Tensor, context: &Tensor) -> Result<Tensor> {
         let (b, l1, c) = x.dims3()?;
         let l2 = context.dim(1)?;
-        let h = self.heads;
-        let dh = c / h;
-        let q = linear_nd(&self.to_q, x)?
-            .reshape((b, l1, h, dh))?
-            .transpose(1, 2)?
-            .contiguous()?;
-        let kv = linear_nd(&self.to_kv, context)?;
-        let k = kv
-            .narrow(2, 0, c)?
-            .reshape((b, l2, h, dh))?
-            .transpose(1, 2)?
-            .contiguous()?;
-        let v = kv
-            .narrow(2, c, c)?
-            .reshape((b, l2, h, dh))?
-            .transpose(1, 2)?
-            .contiguous()?;
-        let scale = (dh as f64).powf(-0.5);
-        let sim = (q.matmul(&k.t()?)? * scale)?;
-        let attn = candle_nn::ops::softmax_last_dim(&sim)?;
-        let out = attn
-            .matmul(&v)?
-            .transpose(1, 2)?
-            .contiguous()?
-            .reshape((b, l1, c))?;
+        let q = linear_nd(&self.to_q, x)?.flatten_all()?.to_vec1::<f32>()?;
+        let kv = linear_nd(&self.to_kv, context)?.flatten_all()?.to_vec1::<f32>()?;
+        let out = attention(&q, &kv, (b, l1, l2), self.heads, c / self.heads);
+        let out = Tensor::from_vec(out, (b, l1, c), x.device())?;
         linear_nd(&self.to_out, &out)
     }
+}
+
+/// `softmax(q k^T / sqrt(dh)) v` per batch and head on token-major buffers: `q` [B, L1, H*dh],
+/// `kv` [B, L2, 2*H*dh] (keys then values, as `to_kv(...).chunk(2)`); returns [B, L1, H*dh].
+/// Plain loops over (batch, head, query): the time attention has ~1000 sequences of T <= 60
+/// tokens, where one GEMM call per (sequence, head) would cost more than the arithmetic.
+fn attention(q: &[f32], kv: &[f32], (b, l1, l2): (usize, usize, usize), heads: usize, dh: usize) -> Vec<f32> {
+    let c = heads * dh;
+    let scale = (dh as f32).powf(-0.5);
+    let mut out = vec![0f32; b * l1 * c];
+    super::fnet::par_rows(&mut out, l1 * c, |bi, ob| {
+        let qb = &q[bi * l1 * c..(bi + 1) * l1 * c];
+        let kvb = &kv[bi * l2 * 2 * c..(bi + 1) * l2 * 2 * c];
+        let mut s = vec![0f32; l2];
+        for i in 0..l1 {
+            for h in 0..heads {
+                let qi = &qb[i * c + h * dh..i * c + (h + 1) * dh];
+                let mut m = f32::NEG_INFINITY;
+                for (j, sj) in s.iter_mut().enumerate() {
+                    let kj = &kvb[j * 2 * c + h * dh..j * 2 * c + (h + 1) * dh];
+                    let d: f32 = qi.iter().zip(kj).map(|(a, b)| a * b).sum::<f32>() * scale;
+                    *sj = d;
+                    m = m.max(d);
+                }
+                let mut z = 0f32;
+                for sj in s.iter_mut() {
+                    *sj = (*sj - m).exp();
+                    z += *sj;
+                }
+                let o = &mut ob[i * c + h * dh..i * c + (h + 1) * dh];
+                for (j, sj) in s.iter().enumerate() {
+                    let w = sj / z;
+                    let vj = &kvb[j * 2 * c + c + h * dh..j * 2 * c + c + (h + 1) * dh];
+                    for (od, vd) in o.iter_mut().zip(vj) {
+                        *od += w * vd;
+                    }
+                }
+            }
+        }
+    });
+    out
 }
 
 /// `AttnBlock`: pre-norm self-attention and MLP, both residual.
@@ -203,8 +223,13 @@ impl EfficientUpdateFormer {
         let mut tokens = Tensor::cat(&[tokens, virt], 0)?; // [N+V, T, D]
         let every = self.time_blocks.len() / self.space_virtual_blocks.len().max(1);
         let mut j = 0;
+        let prof = std::env::var_os("STVLA_PROFILE_COTRACKER").is_some();
+        let (mut t_time, mut t_space) = (0f64, 0f64);
         for (i, tb) in self.time_blocks.iter().enumerate() {
+            let c0 = std::time::Instant::now();
             tokens = tb.forward(&tokens)?;
+            t_time += c0.elapsed().as_secs_f64();
+            let c0 = std::time::Instant::now();
             if j < self.space_virtual_blocks.len() && i % every.max(1) == 0 {
                 let space = tokens.transpose(0, 1)?.contiguous()?; // [T, N+V, D]
                 let points = space.narrow(1, 0, n)?.contiguous()?;
@@ -217,6 +242,10 @@ impl EfficientUpdateFormer {
                     .contiguous()?;
                 j += 1;
             }
+            t_space += c0.elapsed().as_secs_f64();
+        }
+        if prof {
+            eprintln!("updateformer: time blocks {t_time:.2} s, space blocks {t_space:.2} s");
         }
         let points = tokens.narrow(0, 0, n)?;
         let flow = linear_nd(&self.flow_head, &points)?;
