@@ -112,7 +112,8 @@ impl CorrMlp {
     }
 
     fn forward(&self, x: &Tensor) -> CResult<Tensor> {
-        self.fc2.forward(&self.fc1.forward(x)?.gelu_erf()?)
+        self.fc2
+            .forward(&updateformer::gelu_fast(&self.fc1.forward(x)?, true)?)
     }
 }
 
