@@ -41,7 +41,10 @@ fn frame(t: usize, size: usize) -> Rgb8Image {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let reps: usize = std::env::var("REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+    let reps: usize = std::env::var("REPS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1);
     let lens: Vec<usize> = if args.is_empty() {
         vec![16, 30]
     } else {

@@ -32,6 +32,9 @@ pub const VISIBILITY_THRESHOLD: f32 = 0.6;
 /// Upstream predictor's support grid (points per side) added to explicit queries.
 pub const SUPPORT_GRID_SIZE: usize = 6;
 
+/// Positions `[T][N]` in pixels and `vis * conf` scores `[T][N]` of tracked queries.
+pub type QueryTracks = (Vec<Vec<[f32; 2]>>, Vec<Vec<f32>>);
+
 /// The CoTracker3 offline model as a window-mode point tracker.
 #[derive(Clone, Debug)]
 pub struct CoTrackerTracker {
@@ -106,7 +109,7 @@ impl CoTrackerTracker {
         &self,
         frames: &[&Rgb8Image],
         queries: &[[f32; 3]],
-    ) -> Result<(Vec<Vec<[f32; 2]>>, Vec<Vec<f32>>)> {
+    ) -> Result<QueryTracks> {
         let cfg = self.model.config();
         let input = |message: String| ModelError::Input {
             name: "frames".into(),
@@ -144,7 +147,10 @@ impl CoTrackerTracker {
         let video = resize_bilinear_align_corners(&video, rh, rw)?;
         let sx = (rw as f32 - 1.0) / (w as f32 - 1.0);
         let sy = (rh as f32 - 1.0) / (h as f32 - 1.0);
-        let mut q: Vec<[f32; 3]> = queries.iter().map(|p| [p[0], p[1] * sx, p[2] * sy]).collect();
+        let mut q: Vec<[f32; 3]> = queries
+            .iter()
+            .map(|p| [p[0], p[1] * sx, p[2] * sy])
+            .collect();
         q.extend(
             points_on_a_grid(self.support_grid, rh as f32, rw as f32)
                 .into_iter()
@@ -179,18 +185,28 @@ impl PointTracker for CoTrackerTracker {
         "cotracker3"
     }
 
-    fn track(&mut self, frames: &[&Rgb8Image], queries: &[[f32; 2]]) -> st_traces::error::Result<Tracks> {
+    fn track(
+        &mut self,
+        frames: &[&Rgb8Image],
+        queries: &[[f32; 2]],
+    ) -> st_traces::error::Result<Tracks> {
         let q: Vec<[f32; 3]> = queries.iter().map(|p| [0.0, p[0], p[1]]).collect();
-        let (pos, score) = self.track_queries(frames, &q).map_err(|e| TraceError::Tracker {
-            tracker: "cotracker3".into(),
-            message: e.to_string(),
-        })?;
+        let (pos, score) = self
+            .track_queries(frames, &q)
+            .map_err(|e| TraceError::Tracker {
+                tracker: "cotracker3".into(),
+                message: e.to_string(),
+            })?;
         let t = pos.len();
         let points = (0..queries.len())
             .map(|qi| (0..t).map(|ti| pos[ti][qi]).collect())
             .collect();
         let visible = (0..queries.len())
-            .map(|qi| (0..t).map(|ti| score[ti][qi] > VISIBILITY_THRESHOLD).collect())
+            .map(|qi| {
+                (0..t)
+                    .map(|ti| score[ti][qi] > VISIBILITY_THRESHOLD)
+                    .collect()
+            })
             .collect();
         Ok(Tracks { points, visible })
     }
@@ -207,7 +223,8 @@ mod tests {
         // size 6 on (96, 128): margin 128/64 = 2, x in [2, 126], y in [2, 94], row-major.
         let g = points_on_a_grid(6, 96.0, 128.0);
         assert_eq!(g.len(), 36);
-        let close = |a: [f32; 2], b: [f32; 2]| (a[0] - b[0]).abs() < 1e-5 && (a[1] - b[1]).abs() < 1e-5;
+        let close =
+            |a: [f32; 2], b: [f32; 2]| (a[0] - b[0]).abs() < 1e-5 && (a[1] - b[1]).abs() < 1e-5;
         assert!(close(g[0], [2.0, 2.0]));
         assert!(close(g[1], [26.8, 2.0]), "{:?}", g[1]);
         assert!(close(g[5], [126.0, 2.0]));
@@ -220,7 +237,8 @@ mod tests {
     fn tracker_scales_back_and_checks_input() {
         let cfg = CoTrackerConfig::fixture();
         let dev = Device::Cpu;
-        let model = CoTracker3::from_tensors(&cfg, formula_weights(&cfg, &dev).unwrap(), &dev).unwrap();
+        let model =
+            CoTracker3::from_tensors(&cfg, formula_weights(&cfg, &dev).unwrap(), &dev).unwrap();
         let mut tracker = CoTrackerTracker::new(model).with_iters(2);
         let frames: Vec<Rgb8Image> = (0..3)
             .map(|t| {
@@ -240,13 +258,22 @@ mod tests {
         assert!(tracks.visible[0][0] && tracks.visible[1][0]);
         for p in tracks.points.iter().flatten() {
             assert!(p[0].is_finite() && p[1].is_finite());
-            assert!((-20.0..60.0).contains(&p[0]) && (-20.0..50.0).contains(&p[1]), "{p:?}");
+            assert!(
+                (-20.0..60.0).contains(&p[0]) && (-20.0..50.0).contains(&p[1]),
+                "{p:?}"
+            );
         }
         // Deterministic.
-        assert_eq!(tracker.track(&refs, &[[5.0, 6.0], [30.5, 20.25]]).unwrap(), tracks);
+        assert_eq!(
+            tracker.track(&refs, &[[5.0, 6.0], [30.5, 20.25]]).unwrap(),
+            tracks
+        );
 
         let small = Rgb8Image::new(20, 30);
-        let e = tracker.track(&[&frames[0], &small], &[[1.0, 1.0]]).unwrap_err().to_string();
+        let e = tracker
+            .track(&[&frames[0], &small], &[[1.0, 1.0]])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("frame 1 is 20x30, expected 40x30"), "{e}");
         let many: Vec<&Rgb8Image> = (0..61).map(|_| &frames[0]).collect();
         let e = tracker.track(&many, &[[1.0, 1.0]]).unwrap_err().to_string();

@@ -20,7 +20,8 @@ fn frame(w: usize, h: usize, t: usize) -> Rgb8Image {
     for y in 0..h {
         for x in 0..w {
             let (sx, sy) = (x as f32 - 1.5 * t as f32, y as f32 + 0.75 * t as f32);
-            let v = 60.0 * (0.31 * sx + 0.12 * sy).sin() + 40.0 * (-0.17 * sx + 0.41 * sy + 1.9).sin();
+            let v =
+                60.0 * (0.31 * sx + 0.12 * sy).sin() + 40.0 * (-0.17 * sx + 0.41 * sy + 1.9).sin();
             let g = (128.0 + v).clamp(0.0, 255.0) as u8;
             img.set_pixel(x, y, [g, g / 2 + 40, 255 - g]);
         }
@@ -55,9 +56,19 @@ fn track_with_cotracker3_matches_the_library() {
     std::fs::write(&q, r#"{"points": [[20, 20], [50.5, 30.25], [70, 55]]}"#).unwrap();
     let out = tmp.path().join("t.json");
     let (ok, _, err) = stvla(&[
-        "track", "--frames", p(&dir), "--queries", p(&q), "--out", p(&out),
-        "--tracker", "cotracker3", "--tracker-weights", p(&weights),
-        "--tracker-resolution", "96x128",
+        "track",
+        "--frames",
+        p(&dir),
+        "--queries",
+        p(&q),
+        "--out",
+        p(&out),
+        "--tracker",
+        "cotracker3",
+        "--tracker-weights",
+        p(&weights),
+        "--tracker-resolution",
+        "96x128",
     ]);
     assert!(ok, "{err}");
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
@@ -67,7 +78,9 @@ fn track_with_cotracker3_matches_the_library() {
 
     let mut lib = CoTrackerTracker::load(&weights, &CoTrackerConfig::fixture()).unwrap();
     let refs: Vec<&Rgb8Image> = frames.iter().collect();
-    let want = lib.track(&refs, &[[20.0, 20.0], [50.5, 30.25], [70.0, 55.0]]).unwrap();
+    let want = lib
+        .track(&refs, &[[20.0, 20.0], [50.5, 30.25], [70.0, 55.0]])
+        .unwrap();
     for i in 0..3 {
         let tr = tracks[i].as_array().unwrap();
         assert_eq!(tr.len(), 5);
@@ -75,7 +88,10 @@ fn track_with_cotracker3_matches_the_library() {
             for k in 0..2 {
                 let got = pt[k].as_f64().unwrap();
                 let exp = f64::from(want.points[i][t][k]);
-                assert!((got - exp).abs() < 1e-4, "point {i} frame {t}: {got} vs {exp}");
+                assert!(
+                    (got - exp).abs() < 1e-4,
+                    "point {i} frame {t}: {got} vs {exp}"
+                );
             }
             assert_eq!(visible[i][t].as_bool().unwrap(), want.visible[i][t]);
         }
@@ -84,15 +100,29 @@ fn track_with_cotracker3_matches_the_library() {
     }
     assert_eq!(tracks[1][0][0].as_f64().unwrap(), 50.5);
     // The model moved the points on later frames (not the identity).
-    let moved = (0..3).any(|i| (tracks[i][4][0].as_f64().unwrap() - tracks[i][0][0].as_f64().unwrap()).abs() > 1e-3);
+    let moved = (0..3).any(|i| {
+        (tracks[i][4][0].as_f64().unwrap() - tracks[i][0][0].as_f64().unwrap()).abs() > 1e-3
+    });
     assert!(moved, "{v}");
 
     // The trace pipeline runs in window mode over CoTracker3.
     let tout = tmp.path().join("trace");
     let (ok, stdout, err) = stvla(&[
-        "trace", "--frames", p(&dir), "--out", p(&tout), "--buffer", "4", "--grid-size", "4",
-        "--tracker", "cotracker3", "--tracker-weights", p(&weights),
-        "--tracker-resolution", "96x128",
+        "trace",
+        "--frames",
+        p(&dir),
+        "--out",
+        p(&tout),
+        "--buffer",
+        "4",
+        "--grid-size",
+        "4",
+        "--tracker",
+        "cotracker3",
+        "--tracker-weights",
+        p(&weights),
+        "--tracker-resolution",
+        "96x128",
     ]);
     assert!(ok, "{err}");
     assert!(stdout.contains("contact_sheet.png"), "{stdout}");
@@ -109,7 +139,15 @@ fn bad_tracker_settings_are_named() {
     let q = tmp.path().join("q.json");
     std::fs::write(&q, r#"{"points": [[10, 10]]}"#).unwrap();
     let out = tmp.path().join("t.json");
-    let base = ["track", "--frames", p(&dir), "--queries", p(&q), "--out", p(&out)];
+    let base = [
+        "track",
+        "--frames",
+        p(&dir),
+        "--queries",
+        p(&q),
+        "--out",
+        p(&out),
+    ];
 
     let mut args = base.to_vec();
     args.extend(["--tracker", "cotracker3"]);
@@ -121,7 +159,12 @@ fn bad_tracker_settings_are_named() {
     write_weights(&weights, Some("updateformer.vis_conf_head.weight"));
     let mut args = base.to_vec();
     args.extend([
-        "--tracker", "cotracker3", "--tracker-weights", p(&weights), "--tracker-resolution", "96x128",
+        "--tracker",
+        "cotracker3",
+        "--tracker-weights",
+        p(&weights),
+        "--tracker-resolution",
+        "96x128",
     ]);
     let (ok, _, err) = stvla(&args);
     assert!(!ok);
@@ -171,7 +214,14 @@ fn convert_cotracker_round_trips_a_pth() {
     for (k, v) in &a {
         let w = &b[k];
         assert_eq!(v.dims(), w.dims(), "{k}");
-        let d = (v - w).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap();
+        let d = (v - w)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap();
         assert_eq!(d.to_scalar::<f32>().unwrap(), 0.0, "{k}");
     }
     // A missing input is named.

@@ -50,6 +50,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             no_ensemble: false,
             unnorm_key: None,
             seed: 0,
+            tracker: super::tracker::TrackerArgs::default(),
         },
         tasks: "all".into(),
         episodes: a.episode.to_string(),

@@ -296,6 +296,7 @@ fn sweep(config: &Path) -> anyhow::Result<()> {
                 no_ensemble: r.no_ensemble,
                 unnorm_key: r.unnorm_key.clone(),
                 seed: file.seed,
+                tracker: super::tracker::TrackerArgs::default(),
             },
             tasks: file.tasks.clone(),
             episodes: file.episodes.clone(),

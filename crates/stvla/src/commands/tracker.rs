@@ -34,12 +34,23 @@ pub struct TrackerArgs {
     pub tracker_resolution: (usize, usize),
 }
 
+impl Default for TrackerArgs {
+    /// Lucas–Kanade (the command-line defaults).
+    fn default() -> Self {
+        Self {
+            tracker: TrackerKind::Lk,
+            tracker_weights: None,
+            tracker_resolution: (384, 512),
+        }
+    }
+}
+
 fn parse_resolution(s: &str) -> Result<(usize, usize), String> {
     let err = || format!("expected HxW with multiples of 32 (for example 384x512), got {s:?}");
     let (h, w) = s.split_once('x').ok_or_else(err)?;
     let h: usize = h.trim().parse().map_err(|_| err())?;
     let w: usize = w.trim().parse().map_err(|_| err())?;
-    if h == 0 || w == 0 || h % 32 != 0 || w % 32 != 0 {
+    if h == 0 || w == 0 || !h.is_multiple_of(32) || !w.is_multiple_of(32) {
         return Err(err());
     }
     Ok((h, w))

@@ -226,7 +226,8 @@ fn resize_into(x: &Fm, oh: usize, ow: usize, out: &mut [f32], out_c: usize, c0: 
         let (a, b, cc, d) = (at(y0, x0), at(y0, x1), at(y1, x0), at(y1, x1));
         let dst = &mut row[c0..c0 + c];
         for k in 0..c {
-            dst[k] = (1.0 - ly) * ((1.0 - lx) * a[k] + lx * b[k]) + ly * ((1.0 - lx) * cc[k] + lx * d[k]);
+            dst[k] = (1.0 - ly) * ((1.0 - lx) * a[k] + lx * b[k])
+                + ly * ((1.0 - lx) * cc[k] + lx * d[k]);
         }
     });
 }

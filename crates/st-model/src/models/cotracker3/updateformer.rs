@@ -111,7 +111,9 @@ impl Attention {
         let (b, l1, c) = x.dims3()?;
         let l2 = context.dim(1)?;
         let q = linear_nd(&self.to_q, x)?.flatten_all()?.to_vec1::<f32>()?;
-        let kv = linear_nd(&self.to_kv, context)?.flatten_all()?.to_vec1::<f32>()?;
+        let kv = linear_nd(&self.to_kv, context)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
         let out = attention(&q, &kv, (b, l1, l2), self.heads, c / self.heads);
         let out = Tensor::from_vec(out, (b, l1, c), x.device())?;
         linear_nd(&self.to_out, &out)
@@ -122,7 +124,13 @@ impl Attention {
 /// `kv` [B, L2, 2*H*dh] (keys then values, as `to_kv(...).chunk(2)`); returns [B, L1, H*dh].
 /// Plain loops over (batch, head, query): the time attention has ~1000 sequences of T <= 60
 /// tokens, where one GEMM call per (sequence, head) would cost more than the arithmetic.
-fn attention(q: &[f32], kv: &[f32], (b, l1, l2): (usize, usize, usize), heads: usize, dh: usize) -> Vec<f32> {
+fn attention(
+    q: &[f32],
+    kv: &[f32],
+    (b, l1, l2): (usize, usize, usize),
+    heads: usize,
+    dh: usize,
+) -> Vec<f32> {
     let c = heads * dh;
     let scale = (dh as f32).powf(-0.5);
     let mut out = vec![0f32; b * l1 * c];
