@@ -20,6 +20,7 @@ pub mod ensemble;
 pub mod error;
 pub mod init;
 pub mod inputs;
+pub mod interp;
 pub mod lora;
 pub mod models;
 pub mod ops;

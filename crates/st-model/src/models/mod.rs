@@ -4,3 +4,4 @@ pub mod ego3d;
 pub mod gemma2;
 pub mod siglip;
 pub mod spatialvla;
+pub mod zoedepth;
