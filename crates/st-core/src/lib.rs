@@ -15,6 +15,7 @@
 //! ```
 
 pub mod action;
+pub mod depth;
 pub mod episode;
 pub mod error;
 pub mod geometry;
@@ -24,6 +25,7 @@ pub mod observation;
 pub mod shared;
 
 pub use action::Action;
+pub use depth::{DepthEstimator, DepthSource, ObservationDepth};
 pub use episode::{Episode, EpisodeMeta, Metric, Step};
 pub use error::CoreError;
 pub use geometry::{Intrinsics, Pose};

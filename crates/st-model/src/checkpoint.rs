@@ -16,6 +16,7 @@ use memmap2::Mmap;
 use crate::config::{read_json, SpatialVlaConfig};
 use crate::error::{ModelError, Result};
 use crate::models::spatialvla::SpatialVla;
+use crate::models::zoedepth::ZoeDepth;
 use crate::ops::OpsMode;
 use crate::processor::ProcessorConfig;
 
@@ -325,6 +326,23 @@ impl Checkpoint {
     /// Builds the model; a missing tensor or a wrong shape/dtype is an error naming the tensor.
     pub fn load_model(&self, opts: &LoadOptions) -> Result<SpatialVla> {
         SpatialVla::new(&self.config, opts.mode, self.var_builder(opts)).map_err(|e| {
+            ModelError::Checkpoint {
+                dir: self.dir.clone(),
+                message: e.to_string(),
+            }
+        })
+    }
+
+    /// Builds the checkpoint's ZoeDepth (`vision_zoe_model.*`, configured by
+    /// `vision_zoe_config`); an error when `use_vision_zoe` is false or a tensor is missing.
+    pub fn load_zoedepth(&self, opts: &LoadOptions) -> Result<ZoeDepth> {
+        let Some(cfg) = self.config.zoe_config() else {
+            return Err(ModelError::Checkpoint {
+                dir: self.dir.clone(),
+                message: "use_vision_zoe is false: the checkpoint carries no ZoeDepth".into(),
+            });
+        };
+        ZoeDepth::new(&cfg, self.var_builder(opts).pp("vision_zoe_model")).map_err(|e| {
             ModelError::Checkpoint {
                 dir: self.dir.clone(),
                 message: e.to_string(),

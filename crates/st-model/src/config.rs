@@ -7,6 +7,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ModelError, Result};
+use crate::models::zoedepth::ZoeDepthConfig;
 
 fn d_siglip_hidden() -> usize {
     768
@@ -342,6 +343,9 @@ pub struct SpatialVlaConfig {
     /// Padding id.
     #[serde(default)]
     pub pad_token_id: u32,
+    /// The ZoeDepth configuration (`vision_zoe_config`; absent: `Intel/zoedepth-nyu-kitti`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vision_zoe_config: Option<ZoeDepthConfig>,
 }
 
 /// Which composition a checkpoint holds.
@@ -382,6 +386,7 @@ impl SpatialVlaConfig {
             bos_token_id: 2,
             eos_token_id: 1,
             pad_token_id: 0,
+            vision_zoe_config: None,
         }
     }
 
@@ -425,23 +430,48 @@ impl SpatialVlaConfig {
             bos_token_id: 2,
             eos_token_id: 1,
             pad_token_id: 0,
+            vision_zoe_config: None,
         }
     }
 
-    /// A preset by name: `spatialvla_4b` (or `spatialvla-4b`) or `tiny`.
+    /// [`Self::tiny`] with a tiny ZoeDepth (`ZoeDepthConfig::tiny`) under `vision_zoe_model.`.
+    #[must_use]
+    pub fn tiny_zoe() -> Self {
+        Self {
+            use_vision_zoe: true,
+            vision_zoe_config: Some(ZoeDepthConfig::tiny()),
+            ..Self::tiny()
+        }
+    }
+
+    /// A preset by name: `spatialvla_4b` (or `spatialvla-4b`), `tiny` or `tiny-zoe`.
     pub fn preset(name: &str) -> Result<Self> {
         match name {
             "spatialvla_4b" | "spatialvla-4b" => Ok(Self::spatialvla_4b()),
             "tiny" => Ok(Self::tiny()),
+            "tiny-zoe" | "tiny_zoe" => Ok(Self::tiny_zoe()),
             other => Err(ModelError::Config(format!(
-                "unknown preset `{other}` (expected spatialvla_4b or tiny)"
+                "unknown preset `{other}` (expected spatialvla_4b, tiny or tiny-zoe)"
             ))),
         }
+    }
+
+    /// The ZoeDepth configuration when the model carries ZoeDepth (`use_vision_zoe`).
+    #[must_use]
+    pub fn zoe_config(&self) -> Option<ZoeDepthConfig> {
+        self.use_vision_zoe.then(|| {
+            self.vision_zoe_config
+                .clone()
+                .unwrap_or_else(ZoeDepthConfig::nyu_kitti)
+        })
     }
 
     /// Checks the relations between the dimensions.
     pub fn validate(&self) -> Result<()> {
         self.vision_config.validate()?;
+        if let Some(z) = &self.vision_zoe_config {
+            z.validate()?;
+        }
         self.text_config.validate()?;
         if self.projection_dim != self.text_config.hidden_size {
             return Err(ModelError::Config(format!(

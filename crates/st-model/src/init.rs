@@ -14,6 +14,7 @@ use rand_distr_lite::normal_pair;
 use crate::config::SpatialVlaConfig;
 use crate::error::{ModelError, Result};
 use crate::models::spatialvla::SpatialVla;
+use crate::models::zoedepth::{ZoeDepth, ZoeDepthConfig};
 use crate::ops::OpsMode;
 use crate::processor::{BinPolicy, ProcessorConfig, RotationBins, TranslationBins};
 
@@ -48,7 +49,10 @@ pub fn tensor_shapes(cfg: &SpatialVlaConfig) -> Result<BTreeMap<String, Vec<usiz
     {
         let backend: Box<dyn candle_nn::var_builder::SimpleBackend + '_> = Box::new(&rec);
         let vb = VarBuilder::from_backend(backend, DType::F32, Device::Cpu);
-        SpatialVla::new(cfg, OpsMode::Fused, vb)?;
+        SpatialVla::new(cfg, OpsMode::Fused, vb.clone())?;
+        if let Some(z) = cfg.zoe_config() {
+            ZoeDepth::new(&z, vb.pp("vision_zoe_model"))?;
+        }
     }
     rec.0
         .into_inner()
@@ -92,7 +96,46 @@ mod rand_distr_lite {
 /// Random weights for `cfg` from `seed`: N(0, 0.02) everywhere, LayerNorm weights 1 + N(0, 0.02)
 /// (`.layer_norm*`, `post_layernorm`, Ego3D `.1.`), biases N(0, 0.02). Same seed, same bytes.
 pub fn random_weights(cfg: &SpatialVlaConfig, seed: u64) -> Result<BTreeMap<String, Tensor>> {
-    let shapes = tensor_shapes(cfg)?;
+    sample_weights(tensor_shapes(cfg)?, seed)
+}
+
+/// Every tensor name and shape of a standalone ZoeDepth with `cfg`, sorted.
+pub fn zoedepth_tensor_shapes(cfg: &ZoeDepthConfig) -> Result<BTreeMap<String, Vec<usize>>> {
+    let rec = Recorder(Mutex::new(BTreeMap::new()));
+    {
+        let backend: Box<dyn candle_nn::var_builder::SimpleBackend + '_> = Box::new(&rec);
+        let vb = VarBuilder::from_backend(backend, DType::F32, Device::Cpu);
+        ZoeDepth::new(cfg, vb)?;
+    }
+    rec.0
+        .into_inner()
+        .map_err(|_| ModelError::Config("tensor recorder poisoned".into()))
+}
+
+/// Writes a random standalone ZoeDepth checkpoint (`config.json` with `model_type: zoedepth`,
+/// `model.safetensors`) into `dir`, seeded as [`random_weights`].
+pub fn write_random_zoedepth(dir: &Path, cfg: &ZoeDepthConfig, seed: u64) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|source| ModelError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let weights = sample_weights(zoedepth_tensor_shapes(cfg)?, seed)?;
+    crate::checkpoint::write_tensors(&dir.join("model.safetensors"), &weights)?;
+    let mut c = serde_json::to_value(cfg).map_err(|e| ModelError::Config(e.to_string()))?;
+    if let Some(obj) = c.as_object_mut() {
+        obj.insert(
+            "architectures".into(),
+            serde_json::json!(["ZoeDepthForDepthEstimation"]),
+        );
+        obj.insert("torch_dtype".into(), serde_json::json!("float32"));
+    }
+    write_json(&dir.join("config.json"), &c)
+}
+
+fn sample_weights(
+    shapes: BTreeMap<String, Vec<usize>>,
+    seed: u64,
+) -> Result<BTreeMap<String, Tensor>> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut out = BTreeMap::new();
     for (name, shape) in shapes {
@@ -106,7 +149,9 @@ pub fn random_weights(cfg: &SpatialVlaConfig, seed: u64) -> Result<BTreeMap<Stri
         v.truncate(n);
         let is_ln_weight = name.ends_with(".weight")
             && (name.contains("layer_norm")
-                || name.contains("post_layernorm")
+                || name.contains("layernorm")
+                || name.contains(".norm1.")
+                || name.contains(".norm2.")
                 || name.contains("position_embedding_head.1."));
         if is_ln_weight {
             for x in &mut v {

@@ -1,8 +1,9 @@
 //! Candle models of ST-VLA: the SigLIP vision tower, Gemma2, the Ego3D position encoder and
 //! the SpatialVLA / ST-VLA composition (plus plain PaliGemma2), SpatialVLA's action tokenizer
-//! and chunk ensembler, and loading of HF checkpoint directories (single or sharded
-//! safetensors, memory-mapped, f32/bf16/f16). The depth map entering Ego3D is an input, so
-//! ST-VLA's traced depth is simply passed in place of the raw one.
+//! and chunk ensembler, ZoeDepth (metric depth from RGB, as inside SpatialVLA) and loading of HF
+//! checkpoint directories (single or sharded safetensors, memory-mapped, f32/bf16/f16). The depth
+//! map entering Ego3D is an input, so ST-VLA's traced depth is simply passed in place of the raw
+//! one; [`ZoeDepthEstimator`] makes that depth from RGB when the observation has none.
 //!
 //! ```
 //! use st_model::config::SpatialVlaConfig;
@@ -16,6 +17,7 @@ pub mod action_tokenizer;
 pub mod byte_tokenizer;
 pub mod checkpoint;
 pub mod config;
+pub mod depth;
 pub mod ensemble;
 pub mod error;
 pub mod init;
@@ -30,6 +32,7 @@ pub mod prompt;
 
 pub use checkpoint::{Checkpoint, LoadOptions};
 pub use config::SpatialVlaConfig;
+pub use depth::ZoeDepthEstimator;
 pub use error::{ModelError, Result};
 pub use models::spatialvla::{ModelInputs, SpatialVla};
 

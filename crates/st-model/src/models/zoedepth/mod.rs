@@ -63,10 +63,21 @@ impl ZoeDepth {
         })
     }
 
-    /// Loads a `ZoeDepthForDepthEstimation` checkpoint directory (`model_type: zoedepth`);
-    /// a missing or misshaped tensor is an error naming it.
+    /// Loads a `ZoeDepthForDepthEstimation` checkpoint directory (`model_type: zoedepth`), or
+    /// the ZoeDepth inside a SpatialVLA checkpoint directory (`vision_zoe_model.*`); a missing or
+    /// misshaped tensor is an error naming it.
     pub fn load(dir: &Path, opts: &LoadOptions) -> crate::Result<Self> {
-        let cfg = ZoeDepthConfig::from_file(&dir.join("config.json"))?;
+        let path = dir.join("config.json");
+        #[derive(serde::Deserialize)]
+        struct Kind {
+            #[serde(default)]
+            model_type: String,
+        }
+        let kind: Kind = crate::config::read_json(&path)?;
+        if kind.model_type != "zoedepth" {
+            return crate::Checkpoint::open(dir)?.load_zoedepth(opts);
+        }
+        let cfg = ZoeDepthConfig::from_file(&path)?;
         let store = TensorStore::open_dir(dir)?;
         Self::new(&cfg, store.var_builder(opts.dtype, &opts.device)).map_err(|e| {
             ModelError::Checkpoint {
