@@ -230,6 +230,20 @@ fn d_bins() -> Vec<BinConfiguration> {
     }]
 }
 
+#[allow(clippy::cast_possible_truncation, clippy::trivially_copy_pass_by_ref)]
+fn ser_factors<S: serde::Serializer>(v: &[f64], s: S) -> std::result::Result<S::Ok, S::Error> {
+    use serde::ser::SerializeSeq;
+    let mut seq = s.serialize_seq(Some(v.len()))?;
+    for &f in v {
+        if f.fract() == 0.0 && f.abs() < 1e9 {
+            seq.serialize_element(&(f as i64))?;
+        } else {
+            seq.serialize_element(&f)?;
+        }
+    }
+    seq.end()
+}
+
 /// `ZoeDepthConfig` (`model_type: zoedepth`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ZoeDepthConfig {
@@ -248,8 +262,9 @@ pub struct ZoeDepthConfig {
     /// How the CLS token enters the features: `project` or `ignore`.
     #[serde(default = "d_readout")]
     pub readout_type: String,
-    /// Up/down-sampling of each reassembled feature map.
-    #[serde(default = "d_factors")]
+    /// Up/down-sampling of each reassembled feature map (whole factors are written as
+    /// integers: HF uses them as kernel sizes).
+    #[serde(default = "d_factors", serialize_with = "ser_factors")]
     pub reassemble_factors: Vec<f64>,
     /// Channels of each reassembled feature map.
     #[serde(default = "d_neck")]

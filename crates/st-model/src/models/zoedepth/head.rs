@@ -13,7 +13,7 @@ use candle_core::{DType, Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::config::{BinConfiguration, RouterDims, ZoeDepthConfig};
-use super::layers::{attention, linear, resize_like, softmax_dim1, softplus, Conv2d};
+use super::layers::{attention, linear, resize_like, softplus, Conv2d};
 use crate::models::siglip::LayerNorm;
 use crate::ops::OpsMode;
 
@@ -42,7 +42,6 @@ impl Projector {
 #[derive(Debug, Clone)]
 struct Attractor {
     mlp: Projector,
-    n_attractors: usize,
     mean: bool,
 }
 
@@ -51,19 +50,47 @@ impl Attractor {
         let x = (x + resize_like(prev_embedding, x)?)?;
         let a = softplus(&self.mlp.forward(&x)?)?;
         let c = resize_like(prev_bin, &a)?;
-        let mut delta = c.zeros_like()?;
-        for i in 0..self.n_attractors {
-            let dx = a.narrow(1, i, 1)?.broadcast_sub(&c)?;
-            let inv = dx.div(&((dx.sqr()? * 300.0)? + 1.0)?)?;
-            delta = (delta + inv)?;
-        }
-        if self.mean {
-            #[allow(clippy::cast_precision_loss)]
-            let n = self.n_attractors as f64;
-            delta = (delta / n)?;
-        }
-        c + delta
+        attract(&a, &c, self.mean)
     }
+}
+
+/// Host values of a tensor in f32.
+fn host(t: &Tensor) -> Result<Vec<f32>> {
+    t.to_dtype(DType::F32)?.flatten_all()?.to_vec1()
+}
+
+/// `c + agg_i inv(a_i - c)` with `inv(dx) = dx / (1 + 300 dx^2)`, for attractors `a`
+/// `[B, nA, H, W]` and centres `c` `[B, K, H, W]`, accumulated over `i` in HF's order.
+fn attract(a: &Tensor, c: &Tensor, mean: bool) -> Result<Tensor> {
+    let (b, na, h, w) = a.dims4()?;
+    let (_, k, _, _) = c.dims4()?;
+    let (av, cv) = (host(a)?, host(c)?);
+    let hw = h * w;
+    let mut out = vec![0f32; b * k * hw];
+    #[allow(clippy::cast_precision_loss)]
+    let n = na as f32;
+    for bi in 0..b {
+        let ab = &av[bi * na * hw..(bi + 1) * na * hw];
+        for ki in 0..k {
+            let off = (bi * k + ki) * hw;
+            let cc = &cv[off..off + hw];
+            let o = &mut out[off..off + hw];
+            for i in 0..na {
+                let ai = &ab[i * hw..(i + 1) * hw];
+                for ((d, &x), &y) in o.iter_mut().zip(ai).zip(cc) {
+                    let dx = x - y;
+                    *d += dx / (1.0 + 300.0 * (dx * dx));
+                }
+            }
+            for (d, &y) in o.iter_mut().zip(cc) {
+                let delta = if mean { *d / n } else { *d };
+                *d = y + delta;
+            }
+        }
+    }
+    Tensor::from_vec(out, (b, k, h, w), &candle_core::Device::Cpu)?
+        .to_dtype(c.dtype())?
+        .to_device(c.device())
 }
 
 /// `ZoeDepthConditionalLogBinomialSoftmax`.
@@ -71,12 +98,12 @@ impl Attractor {
 struct ConditionalLogBinomial {
     conv_a: Conv2d,
     conv_b: Conv2d,
-    /// `log_binom(K-1, k)` [1, K, 1, 1].
-    log_binom: Tensor,
-    /// `k` [1, K, 1, 1].
-    k: Tensor,
-    /// `K-1-k` [1, K, 1, 1].
-    k_rest: Tensor,
+    /// `log_binom(K-1, k)`.
+    lb: Vec<f32>,
+    /// `k`.
+    ks: Vec<f32>,
+    /// `K-1-k`.
+    rest: Vec<f32>,
     min_temp: f64,
     max_temp: f64,
 }
@@ -105,41 +132,62 @@ impl ConditionalLogBinomial {
         let ks: Vec<f32> = (0..n_classes).map(|k| k as f32).collect();
         let lb: Vec<f32> = ks.iter().map(|&k| log_binom(km1, k)).collect();
         let rest: Vec<f32> = ks.iter().map(|&k| km1 - k).collect();
-        let dev = vb.device();
-        let t = |v: Vec<f32>| -> Result<Tensor> {
-            Tensor::from_vec(v, (1, n_classes, 1, 1), dev)?.to_dtype(vb.dtype())
-        };
         Ok(Self {
             conv_a: Conv2d::pointwise(cin + cond, bottleneck, mlp.pp(0))?,
             conv_b: Conv2d::pointwise(bottleneck, 4, mlp.pp(2))?,
-            log_binom: t(lb)?,
-            k: t(ks)?,
-            k_rest: t(rest)?,
+            lb,
+            ks,
+            rest,
             min_temp: cfg.min_temp,
             max_temp: cfg.max_temp,
         })
     }
 
-    /// -> probabilities over the bins `[B, K, H, W]`.
-    fn forward(&self, main: &Tensor, cond: &Tensor) -> Result<Tensor> {
+    /// -> the depth `[B, 1, H, W]`: the expectation of `centres` `[B, K, H, W]` under the
+    /// log-binomial distribution, fused per pixel (HF's order of operations).
+    fn expected_depth(&self, main: &Tensor, cond: &Tensor, centres: &Tensor) -> Result<Tensor> {
         let x = Tensor::cat(&[main, cond], 1)?;
         let pt = softplus(&self.conv_b.forward(&self.conv_a.forward(&x)?.gelu_erf()?)?)?;
-        let eps = 1e-4;
-        let ratio = |a: usize| -> Result<Tensor> {
-            let x0 = (pt.narrow(1, a, 1)? + eps)?;
-            let x1 = (pt.narrow(1, a + 1, 1)? + eps)?;
-            x0.div(&(&x0 + x1)?)
-        };
-        let p = ratio(0)?;
-        let t = ((ratio(2)? * (self.max_temp - self.min_temp))? + self.min_temp)?;
-        let lp = p.clamp(eps, 1.0)?.log()?;
-        let lq = p.affine(-1.0, 1.0)?.clamp(eps, 1.0)?.log()?;
-        let y = self
-            .log_binom
-            .broadcast_add(&self.k.broadcast_mul(&lp)?)?
-            .broadcast_add(&self.k_rest.broadcast_mul(&lq)?)?
-            .broadcast_div(&t)?;
-        softmax_dim1(&y)
+        let (b, _, h, w) = pt.dims4()?;
+        let k = self.lb.len();
+        let (ptv, cv) = (host(&pt)?, host(centres)?);
+        let hw = h * w;
+        let eps = 1e-4f32;
+        #[allow(clippy::cast_possible_truncation)]
+        let (tmin, tmax) = (self.min_temp as f32, self.max_temp as f32);
+        let mut out = vec![0f32; b * hw];
+        let mut y = vec![0f32; k];
+        for bi in 0..b {
+            let pb = &ptv[bi * 4 * hw..(bi + 1) * 4 * hw];
+            let cb = &cv[bi * k * hw..(bi + 1) * k * hw];
+            for j in 0..hw {
+                let (p0, p1) = (pb[j] + eps, pb[hw + j] + eps);
+                let p = p0 / (p0 + p1);
+                let (t0, t1) = (pb[2 * hw + j] + eps, pb[3 * hw + j] + eps);
+                let t = (tmax - tmin) * (t0 / (t0 + t1)) + tmin;
+                let lq = (1.0 - p).clamp(eps, 1.0).ln();
+                let lp = p.clamp(eps, 1.0).ln();
+                let mut max = f32::NEG_INFINITY;
+                for (ki, yk) in y.iter_mut().enumerate() {
+                    let v = (self.lb[ki] + self.ks[ki] * lp + self.rest[ki] * lq) / t;
+                    *yk = v;
+                    max = max.max(v);
+                }
+                let mut sum = 0f32;
+                for yk in &mut y {
+                    *yk = (*yk - max).exp();
+                    sum += *yk;
+                }
+                let mut d = 0f32;
+                for (ki, yk) in y.iter().enumerate() {
+                    d += (yk / sum) * cb[ki * hw + j];
+                }
+                out[bi * hw + j] = d;
+            }
+        }
+        Tensor::from_vec(out, (b, 1, h, w), &candle_core::Device::Cpu)?
+            .to_dtype(centres.dtype())?
+            .to_device(centres.device())
     }
 }
 
@@ -306,7 +354,6 @@ impl MetricHead {
                     };
                     Ok(Attractor {
                         mlp: Projector::new(emb, n, emb, vb_att.pp(i))?,
-                        n_attractors: n,
                         mean,
                     })
                 })
@@ -410,9 +457,10 @@ impl MetricHead {
             features.clone()
         };
         let emb = resize_like(&prev_emb, &last)?;
-        let probs = head.conditional_log_binomial.forward(&last, &emb)?;
-        let centres = resize_like(&prev_bin, &probs)?;
-        let depth = probs.mul(&centres)?.sum_keepdim(1)?;
+        let centres = resize_like(&prev_bin, &last)?;
+        let depth = head
+            .conditional_log_binomial
+            .expected_depth(&last, &emb, &centres)?;
         Ok(MetricOutput {
             depth,
             domain_logits,

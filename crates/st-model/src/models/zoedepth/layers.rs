@@ -2,7 +2,7 @@
 //! transposed convolution of the reassemble stage, BatchNorm (inference), softplus, and the
 //! bilinear resizes the heads use.
 
-use candle_core::{Result, Tensor, D};
+use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
 use crate::interp::{self, Mode};
@@ -171,14 +171,6 @@ pub fn upsample2(x: &Tensor) -> Result<Tensor> {
     resize_ac(x, 2 * h, 2 * w)
 }
 
-/// Softmax over dimension 1 of `[B, K, H, W]`.
-pub fn softmax_dim1(x: &Tensor) -> Result<Tensor> {
-    let max = x.max_keepdim(1)?;
-    let e = x.broadcast_sub(&max)?.exp()?;
-    let s = e.sum_keepdim(1)?;
-    e.broadcast_div(&s)
-}
-
 /// A `Linear` loaded from `vb` (`weight` [out, in], optional `bias`).
 pub fn linear(cin: usize, cout: usize, bias: bool, vb: VarBuilder) -> Result<candle_nn::Linear> {
     if bias {
@@ -211,18 +203,4 @@ pub fn attention(
     }
     let att = candle_nn::ops::softmax_last_dim(&att)?;
     att.matmul(&v)?.transpose(1, 2)?.reshape((b, n, hd))
-}
-
-/// Sum over dimension 1 keeping it: `[B, K, H, W]` -> `[B, 1, H, W]`.
-pub fn sum_dim1(x: &Tensor) -> Result<Tensor> {
-    x.sum_keepdim(1)
-}
-
-/// Checks a tensor's last dimension.
-pub fn expect_last(x: &Tensor, n: usize, what: &str) -> Result<()> {
-    let got = x.dim(D::Minus1)?;
-    if got != n {
-        candle_core::bail!("{what}: expected last dimension {n}, got {got}");
-    }
-    Ok(())
 }

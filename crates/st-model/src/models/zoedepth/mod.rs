@@ -99,6 +99,24 @@ impl ZoeDepth {
         &self.backbone
     }
 
+    /// The neck (for benchmarks of single stages).
+    #[must_use]
+    pub fn neck(&self) -> &neck::Neck {
+        &self.neck
+    }
+
+    /// The relative head (for benchmarks of single stages).
+    #[must_use]
+    pub fn relative_head(&self) -> &neck::RelativeHead {
+        &self.relative_head
+    }
+
+    /// The metric head (for benchmarks of single stages).
+    #[must_use]
+    pub fn metric_head(&self) -> &head::MetricHead {
+        &self.metric_head
+    }
+
     /// `pixel_values` `[B, 3, H, W]` normalised as HF receives them -> depth in metres.
     pub fn forward(&self, pixel_values: &Tensor) -> Result<ZoeDepthOutput> {
         let (feats, grid) = self.backbone.forward(pixel_values)?;
