@@ -25,4 +25,5 @@ pub use error::PolicyError;
 pub use policy::{ActionChunk, Policy, PolicyFactory, PolicyMetadata, PolicyObservation};
 pub use replay::ReplayPolicy;
 pub use scripted::ScriptedPolicy;
+pub use st_core::DepthSource;
 pub use stvla::{StVlaConfig, StVlaModel, StVlaPolicy, TraceInput};

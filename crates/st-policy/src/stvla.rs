@@ -6,12 +6,12 @@ use std::path::Path;
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
-use st_core::Rgb8Image;
+use st_core::{DepthEstimator, DepthSource, ObservationDepth, Rgb8Image};
 use st_model::act::{act, ActRequest};
 use st_model::ensemble::ChunkEnsembler;
 use st_model::processor::ProcessorConfig;
 use st_model::prompt::InputMode;
-use st_model::{Checkpoint, LoadOptions, SpatialVla};
+use st_model::{Checkpoint, LoadOptions, SpatialVla, ZoeDepthEstimator};
 use st_traces::{
     draw_traces_rgb, DepthVariant, LkConfig, RgbRenderConfig, SpatialTraces, SpatialTracesConfig,
 };
@@ -116,14 +116,28 @@ pub struct StVlaModel {
     processor: ProcessorConfig,
     tokenizer: tokenizers::Tokenizer,
     name: String,
+    depth: Box<dyn DepthEstimator>,
 }
 
 impl StVlaModel {
     /// Loads a checkpoint directory (HF layout with `processor_config.json` and
-    /// `tokenizer.json`).
+    /// `tokenizer.json`); depth comes with the observations.
     pub fn load(dir: &Path) -> Result<Self> {
+        Self::load_with_depth(dir, DepthSource::Observation)
+    }
+
+    /// Loads a checkpoint directory with the depth taken from `depth`: the observation's, or
+    /// ZoeDepth's estimate from RGB (the checkpoint's `vision_zoe_model.*`, as SpatialVLA does).
+    pub fn load_with_depth(dir: &Path, depth: DepthSource) -> Result<Self> {
         let setup = |e: st_model::ModelError| PolicyError::Setup(e.to_string());
         let ckpt = Checkpoint::open(dir).map_err(setup)?;
+        let depth: Box<dyn DepthEstimator> = match depth {
+            DepthSource::Observation => Box::new(ObservationDepth),
+            DepthSource::Zoe => Box::new(ZoeDepthEstimator::new(
+                ckpt.load_zoedepth(&LoadOptions::default()).map_err(setup)?,
+                ckpt.config.vision_config.image_size,
+            )),
+        };
         let processor = ckpt.processor.clone().ok_or_else(|| {
             PolicyError::Setup(format!(
                 "{}: no processor_config.json (needed for the action grids and statistics)",
@@ -141,7 +155,14 @@ impl StVlaModel {
             processor,
             tokenizer,
             name,
+            depth,
         })
+    }
+
+    /// Where the depth comes from (`observation` or `zoedepth`).
+    #[must_use]
+    pub fn depth_name(&self) -> &str {
+        self.depth.name()
     }
 
     /// The model.
@@ -232,9 +253,10 @@ impl Policy for StVlaPolicy {
         let s = self.shared.model.config().vision_config.image_size;
         PolicyMetadata {
             policy: format!(
-                "st-vla:{} traces={}",
+                "st-vla:{} traces={} depth={}",
                 self.shared.name,
-                self.cfg.traces.name()
+                self.cfg.traces.name(),
+                self.shared.depth.name()
             ),
             action_horizon: if self.cfg.ensemble {
                 1
@@ -243,7 +265,7 @@ impl Policy for StVlaPolicy {
             },
             action_dim: 7,
             image_size: Some([s, s]),
-            uses_depth: true,
+            uses_depth: self.shared.depth.needs_observed_depth(),
         }
     }
 
@@ -260,13 +282,12 @@ impl Policy for StVlaPolicy {
     }
 
     fn infer(&mut self, obs: &PolicyObservation) -> Result<ActionChunk> {
-        let depth = obs.depth.as_ref().ok_or_else(|| {
-            PolicyError::BadObservation(
-                "the ST-VLA policy needs `observation/depth` (metres, aligned with the image); \
-                 depth from RGB (ZoeDepth) is not wired in yet"
-                    .into(),
-            )
-        })?;
+        let estimated = self
+            .shared
+            .depth
+            .estimate(&obs.image, obs.depth.as_ref())
+            .map_err(|e| PolicyError::BadObservation(e.to_string()))?;
+        let depth = &estimated;
         let text_ids = self.text_ids(&obs.prompt)?;
         let mut traced_rgb: Option<Rgb8Image> = None;
         let traced_depth = match &mut self.traces {

@@ -26,6 +26,8 @@ enum Command {
     Data(commands::data::Args),
     /// Models: info, init, forward, act.
     Model(commands::model::Args),
+    /// Metric depth from one RGB image with ZoeDepth (16-bit PNG in mm + colour preview).
+    Depth(commands::depth::Args),
     /// Serve a policy over openpi's websocket protocol.
     Serve(commands::serve::Args),
     /// Closed-loop evaluation in the simulator: GCS and SR per task, table, chart, videos.
@@ -43,6 +45,7 @@ fn main() -> std::process::ExitCode {
         Command::Sim(a) => commands::sim::run(a),
         Command::Data(a) => commands::data::run(a),
         Command::Model(a) => commands::model::run(a),
+        Command::Depth(a) => commands::depth::run(a),
         Command::Serve(a) => commands::serve::run(a),
         Command::Eval(a) => commands::eval::run(a),
         Command::Train(a) => commands::train::run(*a),

@@ -42,7 +42,7 @@ fn init_then_info_forward_act() {
         "{out}"
     );
     assert!(
-        out.contains("vision_zoe_model (ZoeDepth, not run)     no"),
+        out.contains("vision_zoe_model (ZoeDepth)              no"),
         "{out}"
     );
 

@@ -49,6 +49,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             buffer: 30,
             no_ensemble: false,
             unnorm_key: None,
+            depth: st_policy::DepthSource::Observation,
             seed: 0,
         },
         tasks: "all".into(),

@@ -31,7 +31,7 @@ enum Cmd {
     Sweep {
         /// The sweep file: top-level `out`, `tasks`, `episodes`, `seed`, `jobs`, `video_width`,
         /// `width`, `height`, `assets` and `[[run]]` tables with `label`, `policy`, `traces`,
-        /// `buffer`, `no_ensemble`, `unnorm_key`.
+        /// `buffer`, `no_ensemble`, `unnorm_key`, `depth` (observation or zoe).
         config: PathBuf,
     },
 }
@@ -142,6 +142,7 @@ pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
         run["traces"] = stvla.traces.name().into();
         run["buffer"] = stvla.buffer.into();
         run["ensemble"] = (!stvla.no_ensemble).into();
+        run["depth"] = stvla.depth.name().into();
     }
     stvla.seed = s.seed;
     if let Some(l) = &s.label {
@@ -229,6 +230,8 @@ struct SweepRun {
     #[serde(default)]
     no_ensemble: bool,
     unnorm_key: Option<String>,
+    #[serde(default)]
+    depth: Option<String>,
 }
 
 fn all() -> String {
@@ -295,6 +298,12 @@ fn sweep(config: &Path) -> anyhow::Result<()> {
                 buffer: r.buffer,
                 no_ensemble: r.no_ensemble,
                 unnorm_key: r.unnorm_key.clone(),
+                depth: match &r.depth {
+                    Some(d) => d.parse().with_context(|| {
+                        format!("{}: run {} ({})", config.display(), i + 1, r.label)
+                    })?,
+                    None => st_policy::DepthSource::Observation,
+                },
                 seed: file.seed,
             },
             tasks: file.tasks.clone(),

@@ -2,6 +2,7 @@
 
 pub mod data;
 pub mod demo;
+pub mod depth;
 pub mod eval;
 pub mod model;
 pub mod policy;

@@ -29,7 +29,8 @@ enum Command {
     },
     /// Write a random checkpoint in the HF layout.
     Init {
-        /// Preset: tiny or spatialvla_4b.
+        /// Preset: tiny, tiny-zoe (with a tiny ZoeDepth), spatialvla_4b, or a standalone
+        /// ZoeDepth: zoedepth-tiny, zoedepth-nyu-kitti.
         #[arg(long, default_value = "tiny")]
         preset: String,
         /// Output directory.
@@ -48,10 +49,13 @@ enum Command {
         /// Checkpoint directory.
         dir: PathBuf,
         /// Inputs: pixel_values [B,3,S,S] in [0,1], input_ids int64 [B,T], optional depth
-        /// [B,S,S] metres, intrinsics [B,3,3], attention_mask [B,T], prefix_len.
+        /// [B,S,S] metres, intrinsics [B,3,3], attention_mask [B,T], prefix_len. For a ZoeDepth
+        /// checkpoint (model_type zoedepth): pixel_values [B,3,H,W] normalised as HF receives
+        /// them.
         #[arg(long)]
         inputs: PathBuf,
-        /// Output safetensors: logits [B,T,V], image_features [B,N,D] (and siglip/ego3d).
+        /// Output safetensors: logits [B,T,V], image_features [B,N,D] (and siglip/ego3d); for
+        /// ZoeDepth predicted_depth [B,H',W'] (and domain_logits [B,2]).
         #[arg(long)]
         out: PathBuf,
         /// Weight dtype: f32, bf16 or f16.
@@ -103,6 +107,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             seed,
             processor,
         } => {
+            if let Some(z) = preset.strip_prefix("zoedepth-") {
+                let cfg = st_model::models::zoedepth::ZoeDepthConfig::preset(z)?;
+                st_model::init::write_random_zoedepth(&out, &cfg, seed)?;
+                println!(
+                    "wrote random {preset} checkpoint (seed {seed}) to {}",
+                    out.display()
+                );
+                return Ok(());
+            }
             let cfg = SpatialVlaConfig::preset(&preset)?;
             let proc = match processor {
                 Some(p) => Some(st_model::processor::ProcessorConfig::from_file(&p)?),
@@ -219,7 +232,7 @@ fn info(dir: &std::path::Path, json: bool) -> anyhow::Result<()> {
         ),
         ("spatial_embed_tokens", present("spatial_embed_tokens")),
         (
-            "vision_zoe_model (ZoeDepth, not run)",
+            "vision_zoe_model (ZoeDepth)",
             present("vision_zoe_model"),
         ),
     ]
@@ -314,6 +327,9 @@ fn forward(
         "f16" => DType::F16,
         other => bail!("--dtype `{other}`: expected f32, bf16 or f16"),
     };
+    if is_zoedepth(dir)? {
+        return zoedepth_forward(dir, inputs, out, dtype);
+    }
     let ckpt = Checkpoint::open(dir)?;
     let dev = Device::Cpu;
     let tensors = read_tensors(inputs, &dev)?;
@@ -347,5 +363,52 @@ fn forward(
     write_tensors(out, &o)?;
     let dims = f.logits.dims().to_vec();
     println!("wrote {} (logits {dims:?})", out.display());
+    Ok(())
+}
+
+/// Whether `dir/config.json` says `model_type: zoedepth`.
+fn is_zoedepth(dir: &std::path::Path) -> anyhow::Result<bool> {
+    let path = dir.join("config.json");
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    Ok(v.get("model_type").and_then(serde_json::Value::as_str) == Some("zoedepth"))
+}
+
+/// `model forward` on a ZoeDepth checkpoint: `pixel_values` in, `predicted_depth` out.
+fn zoedepth_forward(
+    dir: &std::path::Path,
+    inputs: &std::path::Path,
+    out: &std::path::Path,
+    dtype: DType,
+) -> anyhow::Result<()> {
+    let dev = Device::Cpu;
+    let tensors = read_tensors(inputs, &dev)?;
+    let px = tensors.get("pixel_values").with_context(|| {
+        format!(
+            "inputs {}: no `pixel_values` [B,3,H,W] (normalised as HF receives them)",
+            inputs.display()
+        )
+    })?;
+    let model = st_model::models::zoedepth::ZoeDepth::load(
+        dir,
+        &LoadOptions {
+            dtype,
+            ..LoadOptions::default()
+        },
+    )?;
+    let f = model.forward(&px.to_dtype(dtype)?)?;
+    let mut o = BTreeMap::new();
+    o.insert(
+        "predicted_depth".to_string(),
+        f.predicted_depth.to_dtype(DType::F32)?,
+    );
+    if let Some(l) = &f.domain_logits {
+        o.insert("domain_logits".to_string(), l.to_dtype(DType::F32)?);
+    }
+    write_tensors(out, &o)?;
+    let dims = f.predicted_depth.dims().to_vec();
+    println!("wrote {} (predicted_depth {dims:?})", out.display());
     Ok(())
 }

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use st_policy::{
-    Policy, PolicyFactory, ReplayPolicy, ScriptedPolicy, StVlaConfig, StVlaModel, StVlaPolicy,
+    DepthSource, Policy, PolicyFactory, ReplayPolicy, ScriptedPolicy, StVlaConfig, StVlaModel, StVlaPolicy,
     TraceInput,
 };
 use st_serve::client::RemotePolicy;
@@ -28,6 +28,11 @@ pub struct StVlaArgs {
     /// else bridge_orig/1.0.0).
     #[arg(long)]
     pub unnorm_key: Option<String>,
+    /// Where the depth comes from: observation (the simulator's or dataset's depth sent with
+    /// each observation) or zoe (ZoeDepth estimated from RGB with the checkpoint's
+    /// vision_zoe_model weights, as SpatialVLA does).
+    #[arg(long, default_value = "observation", value_parser = parse_depth)]
+    pub depth: DepthSource,
     /// Seed of the trace sampling (set by `stvla eval --seed`).
     #[arg(skip)]
     pub seed: u64,
@@ -35,6 +40,10 @@ pub struct StVlaArgs {
 
 fn parse_traces(s: &str) -> Result<TraceInput, String> {
     s.parse().map_err(|e: st_policy::PolicyError| e.to_string())
+}
+
+fn parse_depth(s: &str) -> Result<DepthSource, String> {
+    s.parse().map_err(|e: st_core::CoreError| e.to_string())
 }
 
 impl StVlaArgs {
@@ -137,7 +146,7 @@ impl PolicySource {
             }
             Self::Checkpoint(dir) => {
                 let model = Arc::new(
-                    StVlaModel::load(dir)
+                    StVlaModel::load_with_depth(dir, st.depth)
                         .with_context(|| format!("loading checkpoint {}", dir.display()))?,
                 );
                 let cfg = st.config();
