@@ -134,7 +134,7 @@ pub fn inputs_from_tensors(
             } else {
                 "intrinsics"
             },
-            "required by a SpatialVLA checkpoint (ZoeDepth is not run: give `depth` [B, S, S] \
+            "required by a SpatialVLA checkpoint (ZoeDepth is not run by `forward`: give `depth` [B, S, S] \
              metres and `intrinsics` [B, 3, 3] scaled to the input size)"
                 .into(),
         ));

@@ -6,8 +6,9 @@
 //!
 //! Weight names: `vision_tower.vision_model.*`, `multi_modal_projector.linear`,
 //! `position_embedding_3d.position_embedding_head.{0,1,3}`, `spatial_embed_tokens`,
-//! `language_model.{model.*, lm_head}`. ZoeDepth (`vision_zoe_model.*`) is not read: the depth
-//! map is an input.
+//! `language_model.{model.*, lm_head}`. ZoeDepth (`vision_zoe_model.*`) is a separate model
+//! ([`crate::models::zoedepth`], loaded by `Checkpoint::load_zoedepth`): the depth map is an input
+//! here, so ST-VLA's traced depth can be passed in place of the estimate.
 
 use candle_core::{DType, Module, Result, Tensor, D};
 use candle_nn::{Embedding, VarBuilder};
@@ -166,8 +167,8 @@ impl SpatialVla {
             Some(pe) => {
                 let (Some(depth), Some(k)) = (depth, intrinsics) else {
                     candle_core::bail!(
-                        "depth and intrinsics are required by a SpatialVLA model (ZoeDepth is not \
-                         run here: pass the depth map)"
+                        "depth and intrinsics are required by a SpatialVLA model (ZoeDepth runs \
+                         outside it: pass the depth map, e.g. from ZoeDepthEstimator)"
                     );
                 };
                 let xyz = ego3d::backproject_patch(
