@@ -43,7 +43,10 @@ fn zoe_depth_policy_acts_without_observation_depth() {
     assert_eq!(zoe.depth_name(), "zoedepth");
     let mut p = StVlaPolicy::new(zoe, cfg.clone()).unwrap();
     let meta = p.metadata();
-    assert!(meta.policy.contains("depth=zoedepth") && !meta.uses_depth, "{meta:?}");
+    assert!(
+        meta.policy.contains("depth=zoedepth") && !meta.uses_depth,
+        "{meta:?}"
+    );
     for step in 0..2 {
         let a = p.infer(&obs(step)).unwrap();
         assert_eq!(a.actions.len(), 1);

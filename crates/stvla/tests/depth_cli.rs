@@ -42,7 +42,8 @@ fn depth_writes_millimetre_png_and_preview_for_both_checkpoint_kinds() {
         let ck = tmp.path().join(preset);
         init(preset, &ck);
         let out = tmp.path().join(format!("{preset}.png"));
-        let (ok, stdout, err) = stvla(&["depth", p(&img), "--checkpoint", p(&ck), "--out", p(&out)]);
+        let (ok, stdout, err) =
+            stvla(&["depth", p(&img), "--checkpoint", p(&ck), "--out", p(&out)]);
         assert!(ok, "{preset}: {err}");
         assert!(stdout.contains("depth 80x60"), "{stdout}");
         let d = st_core::io::load_depth_mm(&out).unwrap();

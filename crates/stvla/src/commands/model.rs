@@ -231,10 +231,7 @@ fn info(dir: &std::path::Path, json: bool) -> anyhow::Result<()> {
             present("position_embedding_3d"),
         ),
         ("spatial_embed_tokens", present("spatial_embed_tokens")),
-        (
-            "vision_zoe_model (ZoeDepth)",
-            present("vision_zoe_model"),
-        ),
+        ("vision_zoe_model (ZoeDepth)", present("vision_zoe_model")),
     ]
     .into_iter()
     .collect();

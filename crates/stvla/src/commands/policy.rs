@@ -6,8 +6,8 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use st_policy::{
-    DepthSource, Policy, PolicyFactory, ReplayPolicy, ScriptedPolicy, StVlaConfig, StVlaModel, StVlaPolicy,
-    TraceInput,
+    DepthSource, Policy, PolicyFactory, ReplayPolicy, ScriptedPolicy, StVlaConfig, StVlaModel,
+    StVlaPolicy, TraceInput,
 };
 use st_serve::client::RemotePolicy;
 
