@@ -88,9 +88,7 @@ pub fn relative_position_index(wh: usize, ww: usize) -> Vec<u32> {
     }
     #[allow(clippy::cast_possible_truncation)]
     let (a, b, c) = ((num - 3) as u32, (num - 2) as u32, (num - 1) as u32);
-    for j in 0..n {
-        idx[j] = a;
-    }
+    idx[..n].fill(a);
     for i in 0..n {
         idx[i * n] = b;
     }
