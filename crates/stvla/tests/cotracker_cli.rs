@@ -205,7 +205,17 @@ fn convert_cotracker_round_trips_a_pth() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = tmp.path().join("converted.safetensors");
-    let (ok, stdout, err) = stvla(&["model", "convert-cotracker", p(&pth), p(&out)]);
+    // The Python checked above, whatever STVLA_PYTHON names (CI's venv has no torch).
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_stvla"))
+        .env("STVLA_PYTHON", "python3")
+        .args(["model", "convert-cotracker", p(&pth), p(&out)])
+        .output()
+        .unwrap();
+    let (ok, stdout, err) = (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    );
     assert!(ok, "{err}");
     assert!(stdout.contains("188 CoTracker3 tensors"), "{stdout}");
     let a = st_model::checkpoint::read_tensors(&st, &Device::Cpu).unwrap();
