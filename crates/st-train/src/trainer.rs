@@ -166,21 +166,33 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     })
 }
 
-fn read_jsonl<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
+/// Keeps the lines of the JSONL file at `path` whose row passes `keep` (rewritten atomically,
+/// byte for byte as they were, so logged floats are not re-rounded) and returns those rows.
+fn truncate_jsonl<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    keep: impl Fn(&T) -> bool,
+) -> Result<Vec<T>> {
     if !path.exists() {
         return Ok(Vec::new());
     }
     let text = std::fs::read_to_string(path).map_err(io_err(path))?;
-    text.lines()
-        .filter(|l| !l.trim().is_empty())
-        .enumerate()
-        .map(|(i, l)| {
-            serde_json::from_str(l).map_err(|e| TrainError::Json {
-                path: path.to_path_buf(),
-                message: format!("line {}: {e}", i + 1),
-            })
-        })
-        .collect()
+    let (mut rows, mut kept) = (Vec::new(), String::new());
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let row: T = serde_json::from_str(line).map_err(|e| TrainError::Json {
+            path: path.to_path_buf(),
+            message: format!("line {}: {e}", i + 1),
+        })?;
+        if keep(&row) {
+            kept.push_str(line);
+            kept.push('\n');
+            rows.push(row);
+        }
+    }
+    st_core::io::write_atomic(path, kept.as_bytes())?;
+    Ok(rows)
 }
 
 fn write_jsonl<T: Serialize>(path: &Path, rows: &[T]) -> Result<()> {
@@ -343,14 +355,11 @@ impl Trainer {
         if let Some(ck) = latest_checkpoint(run)? {
             t.load_checkpoint(&ck)?;
         }
-        let mut hist: Vec<StepMetrics> = read_jsonl(&run.join("metrics.jsonl"))?;
-        hist.retain(|m| m.step <= t.step);
-        write_jsonl(&run.join("metrics.jsonl"), &hist)?;
-        let mut val: Vec<ValMetrics> = read_jsonl(&run.join("val_metrics.jsonl"))?;
-        val.retain(|m| m.step <= t.step);
-        write_jsonl(&run.join("val_metrics.jsonl"), &val)?;
-        t.history = hist;
-        t.val_history = val;
+        let step = t.step;
+        t.history = truncate_jsonl(&run.join("metrics.jsonl"), |m: &StepMetrics| m.step <= step)?;
+        t.val_history = truncate_jsonl(&run.join("val_metrics.jsonl"), |m: &ValMetrics| {
+            m.step <= step
+        })?;
         Ok(t)
     }
 
