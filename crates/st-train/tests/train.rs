@@ -143,6 +143,36 @@ fn the_expected_action_loss_trains_too() {
     assert!(after.loss < 0.5 * before.loss, "{before:?} {after:?}");
 }
 
+/// The losses of a run resumed after `resumed_at` steps against the straight run's: the steps
+/// after the resume are computed again, so bit-identical; the earlier ones come back from
+/// metrics.jsonl, and serde_json's default float parser may be 1 ulp off.
+fn same_losses(
+    straight: &[st_train::trainer::StepMetrics],
+    resumed: &[st_train::trainer::StepMetrics],
+    resumed_at: usize,
+    what: &str,
+) {
+    assert_eq!(straight.len(), resumed.len(), "{what}");
+    for (k, (x, y)) in straight.iter().zip(resumed).enumerate() {
+        if k >= resumed_at {
+            assert_eq!(
+                x.loss.to_bits(),
+                y.loss.to_bits(),
+                "{what}: step {}",
+                x.step
+            );
+        } else {
+            assert!(
+                (x.loss - y.loss).abs() <= 1e-12 * x.loss.abs(),
+                "{what}: logged loss of step {} read back as {} instead of {}",
+                x.step,
+                y.loss,
+                x.loss
+            );
+        }
+    }
+}
+
 #[test]
 fn same_seed_gives_bit_identical_runs_and_resume_reproduces_them() {
     let dir = tempfile::tempdir().unwrap();
@@ -193,20 +223,7 @@ fn same_seed_gives_bit_identical_runs_and_resume_reproduces_them() {
     let mut c = Trainer::resume(&run_c).unwrap();
     assert_eq!(c.step, 3);
     let sc = c.train(RunOptions::default()).unwrap();
-    let lc: Vec<u64> = sc.history.iter().map(|m| m.loss.to_bits()).collect();
-    assert_eq!(la.len(), lc.len());
-    // Steps after the resume are computed again: bit-identical. The first 3 come back from
-    // metrics.jsonl, and serde_json's default float parser may be 1 ulp off.
-    assert_eq!(la[3..], lc[3..], "resumed run's losses differ");
-    for (x, y) in sa.history.iter().zip(&sc.history).take(3) {
-        assert!(
-            (x.loss - y.loss).abs() <= 1e-12 * x.loss.abs(),
-            "logged loss of step {} read back as {} instead of {}",
-            x.step,
-            y.loss,
-            x.loss
-        );
-    }
+    same_losses(&sa.history, &sc.history, 3, "resumed run");
     let wc = c.model.snapshot().unwrap();
     for (k, v) in &wa {
         assert!(same_bits(v, &wc[k]), "`{k}` differs after resume");
@@ -231,10 +248,11 @@ fn same_seed_gives_bit_identical_runs_and_resume_reproduces_them() {
     let mut e = Trainer::resume(&run_e).unwrap();
     assert_eq!(e.step, 2);
     let se = e.train(RunOptions::default()).unwrap();
-    let le: Vec<u64> = se.history.iter().map(|m| m.loss.to_bits()).collect();
-    assert_eq!(
-        la, le,
-        "losses differ after resuming from an older checkpoint"
+    same_losses(
+        &sa.history,
+        &se.history,
+        2,
+        "resumed from an older checkpoint",
     );
     let logged = std::fs::read_to_string(run_e.join("metrics.jsonl")).unwrap();
     assert_eq!(logged.lines().count(), la.len(), "{logged}");
