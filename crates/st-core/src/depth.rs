@@ -29,8 +29,8 @@ impl DepthEstimator for ObservationDepth {
     fn estimate(&self, rgb: &Rgb8Image, observed: Option<&DepthMap>) -> Result<DepthMap> {
         let d = observed.ok_or_else(|| {
             CoreError::Invalid(
-                "depth: the observation has no depth map (use --depth zoe to estimate it from \
-                 RGB with ZoeDepth)"
+                "depth: the observation has no depth map (send `observation/depth`, or use \
+                 --depth zoe to estimate it from RGB with ZoeDepth)"
                     .into(),
             )
         })?;
