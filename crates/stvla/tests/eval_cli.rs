@@ -146,7 +146,24 @@ fn checkpoint_eval_writes_videos_and_sweeps_combine() {
             .unwrap();
     assert_eq!(run["traces"], "c");
     assert_eq!(run["buffer"], 15);
+    assert_eq!(run["tracker"], "lk");
     assert!(out.join("chart.png").is_file() && out.join("sweep_info.json").is_file());
+
+    // A run naming an unknown tracker is refused, with the run named.
+    std::fs::write(
+        &sweep,
+        format!(
+            "out = {out:?}\n[[run]]\nlabel = \"odd\"\npolicy = {ck:?}\ntracker = \"sift\"\n",
+            out = tmp.path().join("odd").to_str().unwrap(),
+            ck = ck.to_str().unwrap()
+        ),
+    )
+    .unwrap();
+    let (ok, _, err) = stvla(&["eval", "sweep", sweep.to_str().unwrap()]);
+    assert!(
+        !ok && err.contains("run 1 (odd)") && err.contains("expected lk or cotracker3"),
+        "{err}"
+    );
 
     // A bad sweep file names itself.
     std::fs::write(&sweep, "out = 3\n").unwrap();

@@ -31,7 +31,8 @@ enum Cmd {
     Sweep {
         /// The sweep file: top-level `out`, `tasks`, `episodes`, `seed`, `jobs`, `video_width`,
         /// `width`, `height`, `assets` and `[[run]]` tables with `label`, `policy`, `traces`,
-        /// `buffer`, `no_ensemble`, `unnorm_key`, `depth` (observation or zoe).
+        /// `buffer`, `no_ensemble`, `unnorm_key`, `depth` (observation or zoe), `tracker` (lk or
+        /// cotracker3) with `tracker_weights` and `tracker_resolution`.
         config: PathBuf,
     },
 }
@@ -143,6 +144,7 @@ pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
         run["buffer"] = stvla.buffer.into();
         run["ensemble"] = (!stvla.no_ensemble).into();
         run["depth"] = stvla.depth.name().into();
+        run["tracker"] = stvla.tracker.describe();
     }
     stvla.seed = s.seed;
     if let Some(l) = &s.label {
@@ -232,6 +234,12 @@ struct SweepRun {
     unnorm_key: Option<String>,
     #[serde(default)]
     depth: Option<String>,
+    /// lk (default) or cotracker3.
+    tracker: Option<String>,
+    /// CoTracker3 weights (safetensors).
+    tracker_weights: Option<PathBuf>,
+    /// CoTracker3 model resolution `HxW`.
+    tracker_resolution: Option<String>,
 }
 
 fn all() -> String {
@@ -305,7 +313,12 @@ fn sweep(config: &Path) -> anyhow::Result<()> {
                     None => st_policy::DepthSource::Observation,
                 },
                 seed: file.seed,
-                tracker: super::tracker::TrackerArgs::default(),
+                tracker: super::tracker::TrackerArgs::from_settings(
+                    r.tracker.as_deref(),
+                    r.tracker_weights.clone(),
+                    r.tracker_resolution.as_deref(),
+                )
+                .with_context(|| format!("{}: run {} ({})", config.display(), i + 1, r.label))?,
             },
             tasks: file.tasks.clone(),
             episodes: file.episodes.clone(),

@@ -57,6 +57,38 @@ fn parse_resolution(s: &str) -> Result<(usize, usize), String> {
 }
 
 impl TrackerArgs {
+    /// The settings as a sweep file or `run.json` spells them: `tracker`, and for CoTracker3
+    /// `tracker_weights` and `tracker_resolution` (`HxW`).
+    pub fn from_settings(
+        tracker: Option<&str>,
+        weights: Option<PathBuf>,
+        resolution: Option<&str>,
+    ) -> Result<Self> {
+        let mut a = Self::default();
+        if let Some(t) = tracker {
+            a.tracker = <TrackerKind as clap::ValueEnum>::from_str(t, false)
+                .map_err(|_| anyhow::anyhow!("tracker: expected lk or cotracker3, got {t:?}"))?;
+        }
+        a.tracker_weights = weights;
+        if let Some(r) = resolution {
+            a.tracker_resolution =
+                parse_resolution(r).map_err(|e| anyhow::anyhow!("tracker_resolution: {e}"))?;
+        }
+        Ok(a)
+    }
+
+    /// What `run.json` records, so that a folder is never resumed with another tracker.
+    pub fn describe(&self) -> serde_json::Value {
+        match self.tracker {
+            TrackerKind::Lk => "lk".into(),
+            TrackerKind::Cotracker3 => serde_json::json!({
+                "tracker": "cotracker3",
+                "weights": self.tracker_weights,
+                "resolution": [self.tracker_resolution.0, self.tracker_resolution.1],
+            }),
+        }
+    }
+
     /// The CoTracker3 tracker when `--tracker cotracker3`, loaded from `--tracker-weights`;
     /// `None` for Lucas–Kanade.
     pub fn cotracker(&self) -> Result<Option<CoTrackerTracker>> {
