@@ -4,6 +4,8 @@
 
 mod common;
 
+use common::max_abs;
+
 use std::path::PathBuf;
 
 use st_model::candle_core::{Device, Tensor};
@@ -84,10 +86,6 @@ fn layout_matches_param_names() {
         );
     }
     assert_eq!(elements as u64, v["num_state_elements"].as_u64().unwrap());
-}
-
-fn max_abs(a: &Tensor, b: &Tensor) -> f32 {
-    common::max_abs(a, b)
 }
 
 #[test]

@@ -224,15 +224,7 @@ fn convert_cotracker_round_trips_a_pth() {
     for (k, v) in &a {
         let w = &b[k];
         assert_eq!(v.dims(), w.dims(), "{k}");
-        let d = (v - w)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap();
-        assert_eq!(d.to_scalar::<f32>().unwrap(), 0.0, "{k}");
+        assert_eq!(common::max_abs(v, w), 0.0, "{k}");
     }
     // A missing input is named.
     let (ok, _, err) = stvla(&["model", "convert-cotracker", "/nonexistent.pth", p(&out)]);

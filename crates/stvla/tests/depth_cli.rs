@@ -16,7 +16,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use st_core::Rgb8Image;
-use st_model::candle_core::{DType, Device, Tensor};
+use st_model::candle_core::{Device, Tensor};
 use st_model::checkpoint::{read_tensors, write_tensors};
 
 fn fixtures() -> PathBuf {
@@ -84,16 +84,7 @@ fn model_forward_on_a_zoedepth_checkpoint_matches_transformers() {
     assert!(stdout.contains("predicted_depth [2, 64, 96]"), "{stdout}");
     let got = read_tensors(&out, &Device::Cpu).unwrap();
     let want: &Tensor = &io["predicted_depth_rect"];
-    let diff = (got["predicted_depth"].to_dtype(DType::F32).unwrap() - want)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
+    let diff = common::max_abs(&got["predicted_depth"], want);
     let scale = want.abs().unwrap().flatten_all().unwrap().max(0).unwrap();
     let rel = diff / scale.to_scalar::<f32>().unwrap();
     assert!(rel <= 1e-4, "{rel}");

@@ -204,16 +204,7 @@ fn forward_on_upstream_checkpoint_matches_reference() {
         ("siglip_last_hidden_state", "siglip_last_hidden_state"),
         ("ego3d_pos_embed", "ego3d_pos_embed_given"),
     ] {
-        let d = (&o[ours] - &want[theirs])
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let d = common::max_abs(&o[ours], &want[theirs]);
         assert!(d <= 1e-4, "{ours}: {d}");
     }
     let (ok, out, err) = stvla(&["model", "info", p(&dir.join("ckpt"))]);
