@@ -49,7 +49,8 @@ impl DepthEstimator for ObservationDepth {
 }
 
 /// Which depth a policy uses (`--depth`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum DepthSource {
     /// The observation's own depth (simulator truth or the dataset's).
     #[default]

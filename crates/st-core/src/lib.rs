@@ -22,6 +22,7 @@ pub mod geometry;
 pub mod image;
 pub mod io;
 pub mod observation;
+pub mod random;
 pub mod shared;
 
 pub use action::Action;

@@ -8,15 +8,20 @@
 //! `chunk_act_obs`) does: indices past the last target repeat the last target, and
 //! `action_pad[k]` is `true` for those repeats.
 //!
+//! The depth comes from the episode, or from a [`SampleDepth`] estimator (ZoeDepth from RGB, as
+//! SpatialVLA trains on Bridge, whose RLDS carries no depth); the tracker is Lucas–Kanade, or a
+//! [`SampleTracker`] (CoTracker3). Both are part of the cache key.
+//!
 //! Traced depth maps are cached on disk when [`SampleConfig::cache_dir`] is set, below
 //! `CACHE/traces-KEY/EPISODE_DIR/NNNN.depth`, where `KEY` is a hash of every trace and tracker
 //! setting (`settings.txt` in that folder spells them out); a cached map is read back
 //! bit-identical (raw little-endian `f32` after a 16-byte header).
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
-use st_core::{DepthMap, Rgb8Image};
-use st_traces::{LkConfig, SpatialTraces, SpatialTracesConfig};
+use st_core::{DepthEstimator, DepthMap, Rgb8Image, Step};
+use st_traces::{LkConfig, PointTracker, SpatialTraces, SpatialTracesConfig};
 
 use crate::error::{DataError, Result};
 use crate::store::EpisodeStore;
@@ -35,6 +40,43 @@ pub struct SampleConfig {
     pub chunk: usize,
     /// Folder of the traced-depth cache; `None` computes every time.
     pub cache_dir: Option<PathBuf>,
+    /// Depth estimated from each frame instead of the episode's own depth.
+    pub depth: Option<SampleDepth>,
+    /// A tracker other than Lucas–Kanade (`lk` is then unused).
+    pub tracker: Option<SampleTracker>,
+}
+
+/// A depth estimator for the samples, with the identity that goes into the cache key.
+#[derive(Clone)]
+pub struct SampleDepth {
+    /// The estimator.
+    pub estimator: Arc<dyn DepthEstimator>,
+    /// What distinguishes it (name and weights), for the cache key.
+    pub id: String,
+}
+
+impl std::fmt::Debug for SampleDepth {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "SampleDepth({})", self.id)
+    }
+}
+
+/// Makes a fresh point tracker for each episode.
+pub type TrackerFactory = dyn Fn() -> Box<dyn PointTracker> + Send + Sync;
+
+/// A tracker for the samples, with the identity that goes into the cache key.
+#[derive(Clone)]
+pub struct SampleTracker {
+    /// Makes one tracker per episode.
+    pub make: Arc<TrackerFactory>,
+    /// What distinguishes it (name, weights, resolution), for the cache key.
+    pub id: String,
+}
+
+impl std::fmt::Debug for SampleTracker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "SampleTracker({})", self.id)
+    }
 }
 
 impl Default for SampleConfig {
@@ -45,6 +87,8 @@ impl Default for SampleConfig {
             targets: TargetConfig::spatialvla(),
             chunk: 4,
             cache_dir: None,
+            depth: None,
+            tracker: None,
         }
     }
 }
@@ -61,7 +105,40 @@ impl SampleConfig {
 
     fn settings_text(&self) -> String {
         let traces = serde_json::to_string(&self.traces).unwrap_or_default();
-        format!("v1\ntraces {traces}\nlk {:?}\n", self.lk)
+        let mut text = match &self.tracker {
+            None => format!("v1\ntraces {traces}\nlk {:?}\n", self.lk),
+            Some(t) => format!("v1\ntraces {traces}\ntracker {}\n", t.id),
+        };
+        if let Some(d) = &self.depth {
+            text.push_str(&format!("depth {}\n", d.id));
+        }
+        text
+    }
+
+    /// The depth of step `t` of an episode (in `dir`, for errors): the estimator's, else the
+    /// episode's own.
+    pub fn frame_depth(&self, step: &Step, t: usize, dir: &Path) -> Result<DepthMap> {
+        match &self.depth {
+            Some(d) => d
+                .estimator
+                .estimate(&step.rgb, step.depth.as_ref())
+                .map_err(|e| DataError::Invalid(format!("{}: step {t}: {e}", dir.display()))),
+            None => step.depth.clone().ok_or_else(|| {
+                DataError::Invalid(format!(
+                    "{}: step {t} has no depth; SpatialVLA needs a depth map per frame (record \
+                     it, or estimate it from RGB with --depth zoe)",
+                    dir.display()
+                ))
+            }),
+        }
+    }
+
+    fn pipeline(&self) -> Result<SpatialTraces> {
+        let p = match &self.tracker {
+            Some(t) => SpatialTraces::with_tracker(self.traces.clone(), (t.make)()),
+            None => SpatialTraces::new(self.traces.clone(), self.lk),
+        };
+        p.map_err(|e| DataError::Invalid(format!("samples: {e}")))
     }
 }
 
@@ -150,15 +227,9 @@ impl<'a> SampleIter<'a> {
                 traced[t] = Some(read_depth_raw(p)?);
             }
         } else {
-            let mut pipeline = SpatialTraces::new(self.cfg.traces.clone(), self.cfg.lk)
-                .map_err(|e| DataError::Invalid(format!("samples: {e}")))?;
+            let mut pipeline = self.cfg.pipeline()?;
             for (t, step) in ep.steps.iter().enumerate().take(needed) {
-                let depth = step.depth.clone().ok_or_else(|| {
-                    DataError::Invalid(format!(
-                        "{}: step {t} has no depth; traced samples need the episode's depth",
-                        dir.display()
-                    ))
-                })?;
+                let depth = self.cfg.frame_depth(step, t, &dir)?;
                 let out = pipeline
                     .step(step.rgb.clone(), depth)
                     .map_err(|e| DataError::Invalid(format!("{}: step {t}: {e}", dir.display())))?;
@@ -255,4 +326,36 @@ pub fn read_depth_raw(path: &Path) -> Result<(DepthMap, usize)> {
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
         .collect();
     Ok((DepthMap::from_raw(w, h, data)?, n))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_depth_source_and_tracker_are_part_of_the_cache_key() {
+        let lk = SampleConfig::default();
+        // Caches written before estimators and trackers existed keep their key.
+        assert!(lk.settings_text().starts_with("v1\ntraces "));
+        assert!(!lk.settings_text().contains("depth ") && !lk.settings_text().contains("tracker"));
+        let zoe = SampleConfig {
+            depth: Some(SampleDepth {
+                estimator: Arc::new(st_core::ObservationDepth),
+                id: "zoedepth ckpt at 224".into(),
+            }),
+            ..SampleConfig::default()
+        };
+        let tracked = SampleConfig {
+            tracker: Some(SampleTracker {
+                make: Arc::new(|| -> Box<dyn PointTracker> {
+                    Box::new(st_traces::LucasKanade::new(LkConfig::default()))
+                }),
+                id: "cotracker3 w.safetensors at 384x512".into(),
+            }),
+            ..SampleConfig::default()
+        };
+        let keys = [lk.cache_key(), zoe.cache_key(), tracked.cache_key()];
+        assert!(keys[0] != keys[1] && keys[0] != keys[2] && keys[1] != keys[2]);
+        assert!(tracked.settings_text().contains("tracker cotracker3"));
+    }
 }

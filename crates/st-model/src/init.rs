@@ -87,9 +87,8 @@ mod rand_distr_lite {
     pub fn normal_pair<R: Rng>(rng: &mut R) -> (f32, f32) {
         let u1: f64 = rng.random::<f64>().max(1e-300);
         let u2: f64 = rng.random::<f64>();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let t = 2.0 * std::f64::consts::PI * u2;
-        ((r * t.cos()) as f32, (r * t.sin()) as f32)
+        let (a, b) = st_core::random::box_muller(u1, u2);
+        (a as f32, b as f32)
     }
 }
 

@@ -635,7 +635,7 @@ pub fn merge_into(model: &mut SpatialVla) -> Result<()> {
 fn gaussian<R: Rng>(rng: &mut R) -> f64 {
     let u1: f64 = rng.random::<f64>().max(1e-300);
     let u2: f64 = rng.random::<f64>();
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    st_core::random::box_muller(u1, u2).0
 }
 
 #[cfg(test)]

@@ -245,10 +245,10 @@ impl Gaussian {
         if let Some(s) = self.spare.take() {
             return s;
         }
-        let r = (-2.0 * self.uniform().ln()).sqrt();
-        let a = std::f64::consts::TAU * self.uniform();
-        self.spare = Some(r * a.sin());
-        r * a.cos()
+        let u1 = self.uniform();
+        let (a, b) = st_core::random::box_muller(u1, self.uniform());
+        self.spare = Some(b);
+        a
     }
 }
 

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
+use st_core::DepthSource;
 
 use crate::error::{Result, TrainError};
 
@@ -149,6 +150,22 @@ pub struct TrainConfig {
     pub stats_key: String,
     /// Folder of the traced-depth cache (`None`: no cache).
     pub trace_cache: Option<PathBuf>,
+    /// Where each frame's depth comes from: the episode's own, or ZoeDepth on the RGB image
+    /// (the base checkpoint's `vision_zoe_model.*`, as SpatialVLA trains on Bridge).
+    #[serde(default)]
+    pub depth: DepthSource,
+    /// CoTracker3 instead of Lucas–Kanade for the traces.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cotracker: Option<CoTrackerSettings>,
+}
+
+/// CoTracker3 as the trace model of a run.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CoTrackerSettings {
+    /// Converted weights (safetensors).
+    pub weights: PathBuf,
+    /// Model resolution `[H, W]`.
+    pub resolution: [usize; 2],
 }
 
 impl Default for TrainConfig {
@@ -181,6 +198,8 @@ impl Default for TrainConfig {
             checkpoint_every: 0,
             stats_key: "train".into(),
             trace_cache: None,
+            depth: DepthSource::Observation,
+            cotracker: None,
         }
     }
 }
@@ -235,6 +254,9 @@ impl TrainConfig {
         }
         if self.mode == TrainMode::Lora {
             self.lora_config().validate()?;
+        }
+        if self.cotracker.is_some() && self.traces == Traces::None {
+            return bad("a CoTracker3 tracker needs traces a, b or c (traces is none)".into());
         }
         Ok(())
     }

@@ -8,17 +8,22 @@
 //! from the training episodes only.
 
 use std::path::Path;
+use std::sync::Arc;
 
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
-use st_data::samples::{SampleConfig, SampleIter, TrainingSample};
+use st_core::DepthSource;
+use st_data::samples::{SampleConfig, SampleDepth, SampleIter, SampleTracker, TrainingSample};
 use st_data::stats::{DatasetStats, StatsAccumulator};
 use st_data::targets::build_targets;
 use st_data::EpisodeStore;
 use st_model::action_tokenizer::{normalize, ActionTokenizer};
+use st_model::cotracker::CoTrackerTracker;
+use st_model::models::cotracker3::CoTrackerConfig;
 use st_model::processor::{ActionStats, ProcessorConfig};
 use st_model::prompt::{prompt_ids, InputMode};
-use st_model::SpatialVlaConfig;
+use st_model::{Checkpoint, LoadOptions, SpatialVlaConfig, ZoeDepthEstimator};
+use st_traces::PointTracker;
 
 use crate::config::{Traces, TrainConfig};
 use crate::error::{Result, TrainError};
@@ -117,12 +122,66 @@ pub fn split_episodes(
     Ok((t, v))
 }
 
+/// Where the samples' depth and tracks come from, beyond the episodes and [`TrainConfig`].
+#[derive(Debug, Clone, Default)]
+pub struct SampleSources {
+    /// Depth estimated from RGB (`--depth zoe`).
+    pub depth: Option<SampleDepth>,
+    /// A tracker other than Lucas–Kanade.
+    pub tracker: Option<SampleTracker>,
+}
+
+impl SampleSources {
+    /// The sources `cfg` asks for: ZoeDepth from the base checkpoint `ckpt` (in `base`) with
+    /// `--depth zoe`, CoTracker3 from its weights with `cfg.cotracker`.
+    pub fn from_config(cfg: &TrainConfig, ckpt: &Checkpoint, base: &Path) -> Result<Self> {
+        let depth = match cfg.depth {
+            DepthSource::Observation => None,
+            DepthSource::Zoe => {
+                let zoe = ckpt.load_zoedepth(&LoadOptions::default())?;
+                let size = ckpt.config.vision_config.image_size;
+                Some(SampleDepth {
+                    estimator: Arc::new(ZoeDepthEstimator::new(zoe, size)),
+                    id: format!("zoedepth {} at {size}", base.display()),
+                })
+            }
+        };
+        let tracker = match &cfg.cotracker {
+            None => None,
+            Some(c) => {
+                let tcfg = CoTrackerConfig {
+                    model_resolution: (c.resolution[0], c.resolution[1]),
+                    ..CoTrackerConfig::offline()
+                };
+                let t = CoTrackerTracker::load(&c.weights, &tcfg)?;
+                let id = format!(
+                    "cotracker3 {} at {}x{}",
+                    c.weights.display(),
+                    c.resolution[0],
+                    c.resolution[1]
+                );
+                let make = move || -> Box<dyn PointTracker> { Box::new(t.clone()) };
+                Some(SampleTracker {
+                    make: Arc::new(make),
+                    id,
+                })
+            }
+        };
+        Ok(Self { depth, tracker })
+    }
+}
+
 fn samples_of(
     store: &EpisodeStore,
     episodes: &[usize],
     cfg: &TrainConfig,
+    sources: &SampleSources,
 ) -> Result<Vec<TrainingSample>> {
-    let mut sc = SampleConfig::default();
+    let mut sc = SampleConfig {
+        depth: sources.depth.clone(),
+        tracker: sources.tracker.clone(),
+        ..SampleConfig::default()
+    };
     match cfg.traces {
         Traces::None => return raw_samples(store, episodes, &sc),
         Traces::A => sc.traces.depth.variant = st_traces::DepthVariant::A,
@@ -145,15 +204,12 @@ fn raw_samples(
     let mut out = Vec::new();
     for &e in episodes {
         let ep = store.read_episode(e)?;
+        let dir = store.episode_dir(e)?;
         let t = build_targets(&ep.actions(), &ep.states(), &sc.targets)?;
         let n = t.actions.len();
         for (i, &frame) in t.frames.iter().enumerate() {
             let step = &ep.steps[frame];
-            let depth = step.depth.clone().ok_or_else(|| {
-                TrainError::Data(format!(
-                    "episode {e} step {frame} has no depth (SpatialVLA needs a depth map)"
-                ))
-            })?;
+            let depth = sc.frame_depth(step, frame, &dir)?;
             let (mut actions, mut action_pad) = (Vec::new(), Vec::new());
             for k in 0..sc.chunk {
                 actions.push(t.actions[(i + k).min(n - 1)]);
@@ -253,12 +309,14 @@ fn to_examples(
 }
 
 /// Loads the store at `cfg.data`, splits it, computes the training statistics and builds the
-/// examples for `model` with `processor`'s grids and intrinsics.
+/// examples for `model` with `processor`'s grids and intrinsics, the depth and tracks from
+/// `sources`.
 pub fn load_dataset(
     cfg: &TrainConfig,
     model: &SpatialVlaConfig,
     processor: &ProcessorConfig,
     text: &TextEncoder,
+    sources: &SampleSources,
 ) -> Result<Dataset> {
     if !cfg.data.join("index.json").exists() {
         return Err(TrainError::Data(format!(
@@ -271,8 +329,8 @@ pub fn load_dataset(
     let store = EpisodeStore::open(&cfg.data)?;
     let (train_episodes, val_episodes) =
         split_episodes(store.len(), cfg.episodes, cfg.val_episodes, cfg.seed)?;
-    let train_s = samples_of(&store, &train_episodes, cfg)?;
-    let val_s = samples_of(&store, &val_episodes, cfg)?;
+    let train_s = samples_of(&store, &train_episodes, cfg, sources)?;
+    let val_s = samples_of(&store, &val_episodes, cfg, sources)?;
     if train_s.is_empty() {
         return Err(TrainError::Data(format!(
             "{}: the training episodes {train_episodes:?} give no samples (too short?)",

@@ -34,7 +34,7 @@ use st_model::processor::ProcessorConfig;
 use st_model::Checkpoint;
 
 use crate::config::{TrainConfig, TrainMode};
-use crate::data::{load_dataset, Dataset, TextEncoder};
+use crate::data::{load_dataset, Dataset, SampleSources, TextEncoder};
 use crate::error::{Result, TrainError};
 use crate::loss::{batch_loss, example_loss, prediction_quality, SlotTables};
 use crate::model::TrainModel;
@@ -271,7 +271,8 @@ impl Trainer {
             message: "base checkpoint has no processor_config.json (needed for the grids)".into(),
         })?;
         let text = text_encoder(&ckpt)?;
-        let data = load_dataset(&cfg, &ckpt.config, &processor, &text)?;
+        let sources = SampleSources::from_config(&cfg, &ckpt, &base)?;
+        let data = load_dataset(&cfg, &ckpt.config, &processor, &text, &sources)?;
         let lora = (cfg.mode == TrainMode::Lora).then(|| cfg.lora_config());
         let model = TrainModel::from_checkpoint(&ckpt, cfg.mode, lora)?;
         let opt = AdamW::new(

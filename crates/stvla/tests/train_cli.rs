@@ -231,3 +231,75 @@ fn bad_train_arguments_are_named() {
         "{out}"
     );
 }
+
+/// Bridge RLDS has no depth: exported episodes train only with `--depth zoe`, which estimates
+/// each frame's depth with the base checkpoint's ZoeDepth before the traces are drawn.
+#[test]
+fn rlds_episodes_train_with_zoedepth_depth() {
+    let Some(src) = st_core::shared::shared_data("bridge_rlds_debug/bridge_dataset/1.0.0") else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let store = tmp.path().join("store");
+    let (ok, _, err) = stvla(&[
+        "data",
+        "export",
+        p(&src),
+        "--out",
+        p(&store),
+        "--limit",
+        "3",
+    ]);
+    assert!(ok, "{err}");
+    let train = |run: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--preset",
+            "tiny-zoe",
+            "--data",
+            p(&store),
+            "--traces",
+            "c",
+            "--buffer",
+            "7",
+            "--epochs",
+            "1",
+            "--batch-size",
+            "4",
+            "--lr",
+            "1e-3",
+            "--no-progress",
+            "--out",
+            p(run),
+        ];
+        args.extend_from_slice(extra);
+        stvla(&args)
+    };
+    let (ok, _, err) = train(&tmp.path().join("no_depth"), &[]);
+    assert!(
+        !ok && err.contains("has no depth") && err.contains("--depth zoe"),
+        "{err}"
+    );
+    let run = tmp.path().join("zoe");
+    let (ok, _, err) = train(&run, &["--depth", "zoe"]);
+    assert!(ok, "{err}");
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["depth"], "zoe");
+    let m = jsonl(&run.join("metrics.jsonl"));
+    assert!(!m.is_empty() && m.iter().all(|l| l["loss"].as_f64().unwrap().is_finite()));
+    // The tiny preset has no ZoeDepth weights to estimate with.
+    let (ok, _, err) = stvla(&[
+        "train",
+        "--preset",
+        "tiny",
+        "--data",
+        p(&store),
+        "--depth",
+        "zoe",
+        "--no-progress",
+        "--out",
+        p(&tmp.path().join("tiny")),
+    ]);
+    assert!(!ok && err.to_lowercase().contains("zoe"), "{err}");
+}

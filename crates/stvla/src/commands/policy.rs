@@ -45,7 +45,8 @@ fn parse_traces(s: &str) -> Result<TraceInput, String> {
     s.parse().map_err(|e: st_policy::PolicyError| e.to_string())
 }
 
-fn parse_depth(s: &str) -> Result<DepthSource, String> {
+/// Parses `--depth`.
+pub(crate) fn parse_depth(s: &str) -> Result<DepthSource, String> {
     s.parse().map_err(|e: st_core::CoreError| e.to_string())
 }
 

@@ -4,7 +4,9 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
-use st_train::config::{LoraSettings, LossKind, Schedule, Traces, TrainConfig, TrainMode};
+use st_train::config::{
+    CoTrackerSettings, LoraSettings, LossKind, Schedule, Traces, TrainConfig, TrainMode,
+};
 use st_train::{RunOptions, Trainer};
 
 /// Arguments of `stvla train`.
@@ -134,6 +136,14 @@ struct RunArgs {
     /// Folder caching traced depth maps between runs.
     #[arg(long)]
     trace_cache: Option<PathBuf>,
+    /// Where each frame's depth comes from: observation (the episode's own) or zoe (ZoeDepth
+    /// on the RGB image with the base checkpoint's vision_zoe_model weights, as SpatialVLA
+    /// trains on Bridge, whose RLDS has no depth).
+    #[arg(long, default_value = "observation", value_parser = super::policy::parse_depth)]
+    depth: st_core::DepthSource,
+    /// The point tracker of the training traces (as at inference).
+    #[command(flatten)]
+    tracker: super::tracker::TrackerArgs,
     /// Run directory (created).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -172,6 +182,27 @@ impl RunArgs {
             s => bail!("--loss `{s}`: expected ce or mse"),
         };
         let traces: Traces = self.traces.parse()?;
+        let cotracker = match self.tracker.tracker {
+            super::tracker::TrackerKind::Lk => {
+                if let Some(w) = &self.tracker.tracker_weights {
+                    bail!(
+                        "--tracker-weights {} is only used with --tracker cotracker3",
+                        w.display()
+                    );
+                }
+                None
+            }
+            super::tracker::TrackerKind::Cotracker3 => {
+                let Some(w) = &self.tracker.tracker_weights else {
+                    bail!("--tracker cotracker3 needs --tracker-weights FILE (safetensors)");
+                };
+                let (h, w_px) = self.tracker.tracker_resolution;
+                Some(CoTrackerSettings {
+                    weights: w.clone(),
+                    resolution: [h, w_px],
+                })
+            }
+        };
         Ok(TrainConfig {
             base: self.base.clone(),
             preset: self.preset.clone(),
@@ -205,6 +236,8 @@ impl RunArgs {
             checkpoint_every: self.checkpoint_every,
             stats_key: self.stats_key.clone(),
             trace_cache: self.trace_cache.clone(),
+            depth: self.depth,
+            cotracker,
         })
     }
 }
