@@ -214,3 +214,45 @@ fn demo_runs_the_default_checkpoint_on_every_task() {
     assert_eq!(run_cfg["buffer"], 30);
     assert!(out.join("results.md").is_file() && out.join("chart.png").is_file());
 }
+
+/// `--depth zoe` end to end in the closed loop: a SpatialVLA checkpoint with ZoeDepth weights
+/// (`tiny-zoe`) estimates every step's depth from the rendered RGB and draws the traces into it.
+#[test]
+fn zoe_depth_eval_runs_end_to_end() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ck = tmp.path().join("tiny-zoe");
+    let (ok, _, err) = stvla(&[
+        "model",
+        "init",
+        "--preset",
+        "tiny-zoe",
+        "--out",
+        common::p(&ck),
+    ]);
+    assert!(ok, "{err}");
+    let out = tmp.path().join("ev");
+    let (ok, _, err) = stvla(&[
+        "eval",
+        "--policy",
+        common::p(&ck),
+        "--depth",
+        "zoe",
+        "--tasks",
+        "carrot",
+        "--episodes",
+        "0",
+        "--width",
+        "160",
+        "--height",
+        "120",
+        "--video-width",
+        "0",
+        "--out",
+        common::p(&out),
+    ]);
+    assert!(ok, "{err}");
+    assert_eq!(info(&out)["overall"]["n_episodes"], 1);
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run["depth"], "zoe");
+}

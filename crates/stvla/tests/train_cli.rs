@@ -217,6 +217,16 @@ fn bad_train_arguments_are_named() {
         p(&run),
     ]);
     assert!(!ok && err.contains("traces `d`"), "{err}");
+    let base = ["train", "--preset", "tiny", "--data", "x", "--out", p(&run)];
+    let (ok, _, err) = stvla(&[&base[..], &["--tracker", "cotracker3"]].concat());
+    assert!(!ok && err.contains("--tracker-weights"), "{err}");
+    let (ok, _, err) = stvla(&[&base[..], &["--tracker-weights", "w.safetensors"]].concat());
+    assert!(
+        !ok && err.contains("only used with --tracker cotracker3"),
+        "{err}"
+    );
+    let (ok, _, err) = stvla(&[&base[..], &["--depth", "lidar"]].concat());
+    assert!(!ok && err.contains("expected zoe or observation"), "{err}");
     let (ok, _, err) = stvla(&[
         "train",
         "export",
