@@ -15,6 +15,7 @@
 //! - [`StreamingLk`] is the *streaming* mode: every pushed frame advances each live track by one
 //!   frame (cost independent of the buffer length) and re-seeds dead grid points.
 
+mod lanes;
 mod pyramid;
 mod refine;
 mod streaming;
@@ -25,6 +26,7 @@ use st_core::Rgb8Image;
 
 use crate::error::{Result, TraceError};
 use crate::tracker::{PointTracker, Tracks};
+use lanes::{Isa, Lanes, WithLanes};
 use pyramid::Pyramid;
 use refine::{Params, Scratch};
 
@@ -110,6 +112,7 @@ impl LkConfig {
             iterations: self.iterations,
             epsilon: self.epsilon,
             min_eig: self.min_eig_threshold,
+            isa: Isa::detect(),
         }
     }
 }
@@ -138,32 +141,74 @@ fn step_point(
     p: [f32; 2],
     scratch: &mut Scratch,
 ) -> Option<[f32; 2]> {
-    let (q, ok) = refine::track_point(prev, next, p, prm, scratch);
-    let (w, h) = next.size();
-    if !ok || !q[0].is_finite() || !q[1].is_finite() || !in_image(q, w, h) {
-        return None;
-    }
-    if cfg.min_ncc > -1.0 {
-        let ncc = refine::ncc_at(next, q, prm, scratch);
-        if ncc.is_nan() || ncc < cfg.min_ncc {
+    prm.isa.run(StepPoint {
+        cfg,
+        prm,
+        prev,
+        next,
+        p,
+        scratch,
+    })
+}
+
+/// [`step_point`] for the lanes the CPU offers.
+struct StepPoint<'a> {
+    cfg: &'a LkConfig,
+    prm: &'a Params,
+    prev: &'a Pyramid,
+    next: &'a Pyramid,
+    p: [f32; 2],
+    scratch: &'a mut Scratch,
+}
+
+impl WithLanes for StepPoint<'_> {
+    type Output = Option<[f32; 2]>;
+
+    #[inline(always)]
+    fn with<L: Lanes>(self, l: L) -> Option<[f32; 2]> {
+        let Self {
+            cfg,
+            prm,
+            prev,
+            next,
+            p,
+            scratch,
+        } = self;
+        let (q, ok) = refine::track_point(l, prev, next, p, prm, scratch);
+        let (w, h) = next.size();
+        if !ok || !q[0].is_finite() || !q[1].is_finite() || !in_image(q, w, h) {
             return None;
         }
-    }
-    if cfg.fb_threshold > 0.0 {
-        let (back, ok_back) = refine::track_point(next, prev, q, prm, scratch);
-        let d2 = (back[0] - p[0]).powi(2) + (back[1] - p[1]).powi(2);
-        if !ok_back || d2.is_nan() || d2 > cfg.fb_threshold * cfg.fb_threshold {
-            return None;
+        if cfg.min_ncc > -1.0 {
+            let ncc = refine::ncc_at(l, next, q, prm, scratch);
+            if ncc.is_nan() || ncc < cfg.min_ncc {
+                return None;
+            }
         }
+        if cfg.fb_threshold > 0.0 {
+            let (back, ok_back) = refine::track_point(l, next, prev, q, prm, scratch);
+            let d2 = (back[0] - p[0]).powi(2) + (back[1] - p[1]).powi(2);
+            if !ok_back || d2.is_nan() || d2 > cfg.fb_threshold * cfg.fb_threshold {
+                return None;
+            }
+        }
+        Some(q)
     }
-    Some(q)
 }
 
 /// Whether a candidate seed point has enough texture to be tracked (the level-0 minimum
 /// eigenvalue test of the tracker itself) and lies inside the image.
 fn seedable(prm: &Params, pyr: &Pyramid, p: [f32; 2], scratch: &mut Scratch) -> bool {
+    struct Seedable<'a>(&'a Params, &'a Pyramid, [f32; 2], &'a mut Scratch);
+    impl WithLanes for Seedable<'_> {
+        type Output = bool;
+        #[inline(always)]
+        fn with<L: Lanes>(self, l: L) -> bool {
+            refine::texture_ok(l, self.1, self.2, self.0, self.3)
+        }
+    }
     let (w, h) = pyr.size();
-    in_image(p, w, h) && refine::texture_ok(pyr, p, prm, scratch)
+    in_image(p, w, h) && prm.isa.run(Seedable(prm, pyr, p, scratch))
 }
 
 fn check_frame_size(frame: &Rgb8Image, what: &str, w: usize, h: usize) -> Result<()> {

@@ -4,13 +4,15 @@
 //! For each level the template window around the previous position is sampled once (image and
 //! gradients, with the four bilinear weights fixed by the sub-pixel offset), the 2x2 gradient
 //! matrix is formed and its minimum eigenvalue checked, then Newton steps move the estimate in
-//! the next image. Window rows are stored with a stride rounded up to 8 and zero gradients in
-//! the extra columns, so the inner loops have a fixed length and vectorise; nothing allocates
+//! the next image. Window rows are stored with a stride rounded up to 8 and zeros in
+//! the extra columns, so the inner loops run over whole SSE lanes ([`super::lanes`]); nothing allocates
 //! per point.
 
 use super::pyramid::{Level, Pyramid};
 
-/// Lanes of the fixed-length inner loops.
+use super::lanes::{Isa, Lanes, TailMask, Weights};
+
+/// Lanes of the widest vectors ([`super::lanes::Avx`]); window rows are padded to a multiple.
 pub(crate) const LANES: usize = 8;
 
 /// The parameters the refinement reads (validated by the caller).
@@ -24,6 +26,8 @@ pub(crate) struct Params {
     pub epsilon: f32,
     /// OpenCV's minimum-eigenvalue threshold.
     pub min_eig: f32,
+    /// The lanes the loops run with.
+    pub isa: Isa,
 }
 
 /// Row stride of the window buffers: the window rounded up to [`LANES`].
@@ -75,23 +79,13 @@ fn inside(ix: isize, iy: isize, win: usize, level: &Level) -> bool {
     ix >= -w && ix < level.img.w as isize && iy >= -w && iy < level.img.h as isize
 }
 
-/// Bilinear sample of one row of `len` values of `plane` starting at index `i0` (the next row
-/// starts `stride` later) into `out`.
-#[inline]
-fn sample_row(data: &[f32], i0: usize, stride: usize, wt: [f32; 4], out: &mut [f32]) {
-    let len = out.len();
-    let r0 = &data[i0..i0 + len + 1];
-    let r1 = &data[i0 + stride..i0 + stride + len + 1];
-    for (c, o) in out.iter_mut().enumerate() {
-        *o = wt[0] * r0[c] + wt[1] * r0[c + 1] + wt[2] * r1[c] + wt[3] * r1[c + 1];
-    }
-}
-
 /// Samples the template window centred on `pp` (this level's pixels) into `scratch` and
 /// returns the gradient matrix `[a11, a12, a22]`, or `None` when the window leaves the level or
 /// the minimum-eigenvalue test fails.
-fn load_template(
-    lp: &Level,
+#[inline(always)]
+fn load_template<'a, L: Lanes>(
+    l: L,
+    lp: &'a Level,
     pp: [f32; 2],
     prm: &Params,
     scratch: &mut Scratch,
@@ -106,25 +100,32 @@ fn load_template(
     }
     let ps = lp.img.stride;
     let base = lp.img.index(ix, iy);
-    let (mut a11, mut a12, mut a22) = (0.0f32, 0.0f32, 0.0f32);
+    let wt = Weights::new(l, wt);
+    let mask = TailMask::new(l, win, stride);
+    let (mut s11, mut s12, mut s22) = (l.zero(), l.zero(), l.zero());
     for r in 0..win {
         let i0 = base + r * ps;
+        let rows = |d: &'a [f32]| (&d[i0..i0 + stride + 1], &d[i0 + ps..i0 + ps + stride + 1]);
+        let (i_0, i_1) = rows(&lp.img.data);
+        let (x_0, x_1) = rows(&lp.dx.data);
+        let (y_0, y_1) = rows(&lp.dy.data);
         let o = r * stride;
-        sample_row(&lp.img.data, i0, ps, wt, &mut scratch.iwin[o..o + stride]);
-        sample_row(&lp.dx.data, i0, ps, wt, &mut scratch.ixwin[o..o + stride]);
-        sample_row(&lp.dy.data, i0, ps, wt, &mut scratch.iywin[o..o + stride]);
-        for c in win..stride {
-            scratch.ixwin[o + c] = 0.0;
-            scratch.iywin[o + c] = 0.0;
-        }
-        let ixr = &scratch.ixwin[o..o + win];
-        let iyr = &scratch.iywin[o..o + win];
-        for (&gx, &gy) in ixr.iter().zip(iyr) {
-            a11 += gx * gx;
-            a12 += gx * gy;
-            a22 += gy * gy;
+        let iw = &mut scratch.iwin[o..o + stride];
+        let gxw = &mut scratch.ixwin[o..o + stride];
+        let gyw = &mut scratch.iywin[o..o + stride];
+        for c in (0..stride).step_by(L::N) {
+            let iv = mask.apply(c, wt.sample(i_0, i_1, c));
+            let gx = mask.apply(c, wt.sample(x_0, x_1, c));
+            let gy = mask.apply(c, wt.sample(y_0, y_1, c));
+            l.store(iv, &mut iw[c..]);
+            l.store(gx, &mut gxw[c..]);
+            l.store(gy, &mut gyw[c..]);
+            s11 = l.mul_add(gx, gx, s11);
+            s12 = l.mul_add(gx, gy, s12);
+            s22 = l.mul_add(gy, gy, s22);
         }
     }
+    let (a11, a12, a22) = (l.sum(s11), l.sum(s12), l.sum(s22));
     // OpenCV's units: Scharr derivatives (32x ours) times 1/2^20, i.e. ours / 1024.
     let npix = (win * win) as f32;
     let (c11, c12, c22) = (a11 / 1024.0, a12 / 1024.0, a22 / 1024.0);
@@ -139,7 +140,14 @@ fn load_template(
 /// Zero-mean normalised cross-correlation between the level-0 template left in `scratch` by the
 /// last [`track_point`] and the window of `next` centred on `q`; -1 when the window cannot be
 /// sampled or either patch is flat.
-pub(crate) fn ncc_at(next: &Pyramid, q: [f32; 2], prm: &Params, scratch: &Scratch) -> f32 {
+#[inline(always)]
+pub(crate) fn ncc_at<L: Lanes>(
+    l: L,
+    next: &Pyramid,
+    q: [f32; 2],
+    prm: &Params,
+    scratch: &Scratch,
+) -> f32 {
     let Some(ln) = next.levels.first() else {
         return -1.0;
     };
@@ -155,21 +163,27 @@ pub(crate) fn ncc_at(next: &Pyramid, q: [f32; 2], prm: &Params, scratch: &Scratc
     }
     let ns = ln.img.stride;
     let base = ln.img.index(jx, jy);
-    let (mut si, mut sj, mut sii, mut sjj, mut sij) = (0.0f32, 0.0f32, 0.0f32, 0.0f32, 0.0f32);
+    let wj = Weights::new(l, wj);
+    let mask = TailMask::new(l, win, stride);
+    let z = l.zero();
+    let (mut si, mut sj, mut sii, mut sjj, mut sij) = (z, z, z, z, z);
     for r in 0..win {
         let i0 = base + r * ns;
-        let r0 = &ln.img.data[i0..i0 + win + 1];
-        let r1 = &ln.img.data[i0 + ns..i0 + ns + win + 1];
-        let iw = &scratch.iwin[r * stride..r * stride + win];
-        for (c, &iv) in iw.iter().enumerate() {
-            let jv = wj[0] * r0[c] + wj[1] * r0[c + 1] + wj[2] * r1[c] + wj[3] * r1[c + 1];
-            si += iv;
-            sj += jv;
-            sii += iv * iv;
-            sjj += jv * jv;
-            sij += iv * jv;
+        let r0 = &ln.img.data[i0..i0 + stride + 1];
+        let r1 = &ln.img.data[i0 + ns..i0 + ns + stride + 1];
+        let iw = &scratch.iwin[r * stride..(r + 1) * stride];
+        for c in (0..stride).step_by(L::N) {
+            // The template's padding columns are zero; mask the new window's too.
+            let iv = l.load(&iw[c..]);
+            let jv = mask.apply(c, wj.sample(r0, r1, c));
+            si = l.add(si, iv);
+            sj = l.add(sj, jv);
+            sii = l.mul_add(iv, iv, sii);
+            sjj = l.mul_add(jv, jv, sjj);
+            sij = l.mul_add(iv, jv, sij);
         }
     }
+    let (si, sj, sii, sjj, sij) = (l.sum(si), l.sum(sj), l.sum(sii), l.sum(sjj), l.sum(sij));
     let n = (win * win) as f32;
     let cov = sij - si * sj / n;
     let vi = sii - si * si / n;
@@ -181,15 +195,58 @@ pub(crate) fn ncc_at(next: &Pyramid, q: [f32; 2], prm: &Params, scratch: &Scratc
 }
 
 /// Whether the point `p` (level-0 pixels) of `pyr` passes the level-0 texture test.
-pub(crate) fn texture_ok(pyr: &Pyramid, p: [f32; 2], prm: &Params, scratch: &mut Scratch) -> bool {
+#[inline(always)]
+pub(crate) fn texture_ok<L: Lanes>(
+    l: L,
+    pyr: &Pyramid,
+    p: [f32; 2],
+    prm: &Params,
+    scratch: &mut Scratch,
+) -> bool {
     pyr.levels
         .first()
-        .is_some_and(|l| load_template(l, p, prm, scratch).is_some())
+        .is_some_and(|lv| load_template(l, lv, p, prm, scratch).is_some())
+}
+
+/// The image-mismatch vector `sum (J - I) * [Ix, Iy]` over the window of `j` whose top-left
+/// sample is at index `base` (row stride `js`) with bilinear weights `wj`, against the template
+/// in `scratch` (its padding columns have zero gradients).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn mismatch<L: Lanes>(
+    l: L,
+    j: &[f32],
+    base: usize,
+    js: usize,
+    wj: [f32; 4],
+    scratch: &Scratch,
+    win: usize,
+    stride: usize,
+) -> (f32, f32) {
+    let wj = Weights::new(l, wj);
+    let (mut acc1, mut acc2) = (l.zero(), l.zero());
+    for r in 0..win {
+        let i0 = base + r * js;
+        let r0 = &j[i0..i0 + stride + 1];
+        let r1 = &j[i0 + js..i0 + js + stride + 1];
+        let o = r * stride;
+        let iw = &scratch.iwin[o..o + stride];
+        let gx = &scratch.ixwin[o..o + stride];
+        let gy = &scratch.iywin[o..o + stride];
+        for c in (0..stride).step_by(L::N) {
+            let d = l.sub(wj.sample(r0, r1, c), l.load(&iw[c..]));
+            acc1 = l.mul_add(d, l.load(&gx[c..]), acc1);
+            acc2 = l.mul_add(d, l.load(&gy[c..]), acc2);
+        }
+    }
+    (l.sum(acc1), l.sum(acc2))
 }
 
 /// Tracks one point from `prev` to `next`. Returns the position in `next` (level-0 pixels) and
 /// whether tracking succeeded (OpenCV's `status`).
-pub(crate) fn track_point(
+#[inline(always)]
+pub(crate) fn track_point<L: Lanes>(
+    l: L,
     prev: &Pyramid,
     next: &Pyramid,
     pt: [f32; 2],
@@ -214,7 +271,7 @@ pub(crate) fn track_point(
         } else {
             [est[0] * 2.0, est[1] * 2.0]
         };
-        let Some([a11, a12, a22]) = load_template(lp, pp, prm, scratch) else {
+        let Some([a11, a12, a22]) = load_template(l, lp, pp, prm, scratch) else {
             if level == 0 {
                 status = false;
             }
@@ -233,33 +290,7 @@ pub(crate) fn track_point(
                 break;
             }
             let nbase = ln.img.index(jx, jy);
-            let mut acc1 = [0.0f32; LANES];
-            let mut acc2 = [0.0f32; LANES];
-            for r in 0..win {
-                let i0 = nbase + r * ns;
-                let r0 = &ln.img.data[i0..i0 + stride + 1];
-                let r1 = &ln.img.data[i0 + ns..i0 + ns + stride + 1];
-                let o = r * stride;
-                let iw = scratch.iwin[o..o + stride].chunks_exact(LANES);
-                let gx = scratch.ixwin[o..o + stride].chunks_exact(LANES);
-                let gy = scratch.iywin[o..o + stride].chunks_exact(LANES);
-                for (k, ((iw, gx), gy)) in iw.zip(gx).zip(gy).enumerate() {
-                    let c0 = k * LANES;
-                    let (Some(a), Some(b)) =
-                        (r0.get(c0..c0 + LANES + 1), r1.get(c0..c0 + LANES + 1))
-                    else {
-                        continue;
-                    };
-                    for l in 0..LANES {
-                        let jv = wj[0] * a[l] + wj[1] * a[l + 1] + wj[2] * b[l] + wj[3] * b[l + 1];
-                        let d = jv - iw[l];
-                        acc1[l] += d * gx[l];
-                        acc2[l] += d * gy[l];
-                    }
-                }
-            }
-            let b1: f32 = acc1.iter().sum();
-            let b2: f32 = acc2.iter().sum();
+            let (b1, b2) = mismatch(l, &ln.img.data, nbase, ns, wj, scratch, win, stride);
             let delta = [
                 (a12 * b2 - a22 * b1) * inv_det,
                 (a12 * b1 - a11 * b2) * inv_det,

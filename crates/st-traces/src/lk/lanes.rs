@@ -1,0 +1,363 @@
+//! SIMD lanes for the tracker's inner loops, without `unsafe` in this crate.
+//!
+//! The compiler does not vectorise the window sums by itself (a float sum may not be
+//! re-associated, and its SLP pass leaves the bilinear sampling scalar), so the loops are
+//! written over a [`Lanes`] type and keep one partial sum per lane:
+//!
+//! - [`Sse`]: four lanes (`wide::f32x4`), SSE on `x86_64` and NEON on `aarch64`, always
+//!   available.
+//! - [`Avx`] (`x86_64` only): eight lanes with fused multiply–add, through `pulp`'s run-time
+//!   checked AVX2+FMA token; code using it must run inside [`Avx::run`] and be
+//!   `#[inline(always)]` so that it is compiled with those instructions.
+
+use wide::f32x4;
+
+/// A set of `f32` lanes and the few operations the tracker needs. Every method is a handful of
+/// instructions and must inline.
+pub(crate) trait Lanes: Copy {
+    /// One vector of [`Lanes::N`] values.
+    type V: Copy;
+    /// Lanes per vector.
+    const N: usize;
+    /// All lanes zero.
+    fn zero(self) -> Self::V;
+    /// All lanes `v`.
+    fn splat(self, v: f32) -> Self::V;
+    /// The first `N` values of `s` (zeros when `s` is shorter; callers slice exactly).
+    fn load(self, s: &[f32]) -> Self::V;
+    /// Writes the lanes to the first `N` values of `out` (nothing when it is shorter).
+    fn store(self, v: Self::V, out: &mut [f32]);
+    /// `a + b`.
+    fn add(self, a: Self::V, b: Self::V) -> Self::V;
+    /// `a - b`.
+    fn sub(self, a: Self::V, b: Self::V) -> Self::V;
+    /// `a * b`.
+    fn mul(self, a: Self::V, b: Self::V) -> Self::V;
+    /// `a * b + c` (fused where the instruction set has it).
+    fn mul_add(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+    /// The sum of the lanes.
+    fn sum(self, v: Self::V) -> f32;
+}
+
+/// Four lanes (`wide::f32x4`).
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Sse;
+
+impl Lanes for Sse {
+    type V = f32x4;
+    const N: usize = 4;
+
+    #[inline(always)]
+    fn zero(self) -> f32x4 {
+        f32x4::ZERO
+    }
+
+    #[inline(always)]
+    fn splat(self, v: f32) -> f32x4 {
+        f32x4::splat(v)
+    }
+
+    #[inline(always)]
+    fn load(self, s: &[f32]) -> f32x4 {
+        f32x4::new(s.first_chunk::<4>().copied().unwrap_or_default())
+    }
+
+    #[inline(always)]
+    fn store(self, v: f32x4, out: &mut [f32]) {
+        if let Some(o) = out.first_chunk_mut::<4>() {
+            *o = v.to_array();
+        }
+    }
+
+    #[inline(always)]
+    fn add(self, a: f32x4, b: f32x4) -> f32x4 {
+        a + b
+    }
+
+    #[inline(always)]
+    fn sub(self, a: f32x4, b: f32x4) -> f32x4 {
+        a - b
+    }
+
+    #[inline(always)]
+    fn mul(self, a: f32x4, b: f32x4) -> f32x4 {
+        a * b
+    }
+
+    #[inline(always)]
+    fn mul_add(self, a: f32x4, b: f32x4, c: f32x4) -> f32x4 {
+        a * b + c
+    }
+
+    #[inline(always)]
+    fn sum(self, v: f32x4) -> f32 {
+        v.reduce_add()
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+pub(crate) use avx::Avx;
+
+/// Work that runs with whichever [`Lanes`] the CPU offers (a generic closure).
+pub(crate) trait WithLanes {
+    /// The result.
+    type Output;
+    /// Runs with lanes `l`; must be `#[inline(always)]`, and so must what it calls with `l`.
+    fn with<L: Lanes>(self, l: L) -> Self::Output;
+}
+
+/// The instruction set the tracker's loops run with, chosen once per tracker.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Isa {
+    /// [`Sse`] lanes.
+    Sse,
+    /// [`Avx`] lanes.
+    #[cfg(target_arch = "x86_64")]
+    Avx(Avx),
+}
+
+impl Isa {
+    /// The widest lanes this CPU runs; `STVLA_LK_SIMD=sse` in the environment forces [`Sse`]
+    /// (for benchmarks).
+    pub fn detect() -> Self {
+        if std::env::var_os("STVLA_LK_SIMD").is_some_and(|v| v == "sse") {
+            return Self::Sse;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if let Some(avx) = Avx::detect() {
+            return Self::Avx(avx);
+        }
+        Self::Sse
+    }
+
+    /// Runs `op` with these lanes.
+    #[inline(always)]
+    pub fn run<Op: WithLanes>(self, op: Op) -> Op::Output {
+        match self {
+            Self::Sse => op.with(Sse),
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx(avx) => avx.run(op),
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx {
+    use core::arch::x86_64::__m256;
+
+    use pulp::x86::V3;
+
+    use super::{Lanes, WithLanes};
+
+    /// Eight lanes with fused multiply–add (AVX2+FMA, checked at run time).
+    #[derive(Clone, Copy, Debug)]
+    pub(crate) struct Avx(V3);
+
+    impl Avx {
+        /// The token when this CPU has AVX2 and FMA.
+        pub fn detect() -> Option<Self> {
+            V3::try_new().map(Self)
+        }
+
+        /// Runs `op` compiled for AVX2+FMA: everything it calls with this token must be
+        /// `#[inline(always)]`.
+        #[inline(always)]
+        pub fn run<Op: WithLanes>(self, op: Op) -> Op::Output {
+            struct Call<Op>(Avx, Op);
+            impl<Op: WithLanes> pulp::NullaryFnOnce for Call<Op> {
+                type Output = Op::Output;
+                #[inline(always)]
+                fn call(self) -> Op::Output {
+                    self.1.with(self.0)
+                }
+            }
+            self.0.vectorize(Call(self, op))
+        }
+    }
+
+    impl Lanes for Avx {
+        type V = __m256;
+        const N: usize = 8;
+
+        #[inline(always)]
+        fn zero(self) -> __m256 {
+            self.0.avx._mm256_setzero_ps()
+        }
+
+        #[inline(always)]
+        fn splat(self, v: f32) -> __m256 {
+            self.0.avx._mm256_set1_ps(v)
+        }
+
+        #[inline(always)]
+        fn load(self, s: &[f32]) -> __m256 {
+            pulp::cast(s.first_chunk::<8>().copied().unwrap_or_default())
+        }
+
+        #[inline(always)]
+        fn store(self, v: __m256, out: &mut [f32]) {
+            if let Some(o) = out.first_chunk_mut::<8>() {
+                *o = pulp::cast(v);
+            }
+        }
+
+        #[inline(always)]
+        fn add(self, a: __m256, b: __m256) -> __m256 {
+            self.0.avx._mm256_add_ps(a, b)
+        }
+
+        #[inline(always)]
+        fn sub(self, a: __m256, b: __m256) -> __m256 {
+            self.0.avx._mm256_sub_ps(a, b)
+        }
+
+        #[inline(always)]
+        fn mul(self, a: __m256, b: __m256) -> __m256 {
+            self.0.avx._mm256_mul_ps(a, b)
+        }
+
+        #[inline(always)]
+        fn mul_add(self, a: __m256, b: __m256, c: __m256) -> __m256 {
+            self.0.fma._mm256_fmadd_ps(a, b, c)
+        }
+
+        #[inline(always)]
+        fn sum(self, v: __m256) -> f32 {
+            let a: [f32; 8] = pulp::cast(v);
+            ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]))
+        }
+    }
+}
+
+/// Bilinear weights of one sub-pixel offset, one splat per corner.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Weights<L: Lanes> {
+    l: L,
+    w00: L::V,
+    w01: L::V,
+    w10: L::V,
+    w11: L::V,
+}
+
+impl<L: Lanes> Weights<L> {
+    /// Splats of `[top-left, top-right, bottom-left, bottom-right]`.
+    #[inline(always)]
+    pub fn new(l: L, w: [f32; 4]) -> Self {
+        Self {
+            l,
+            w00: l.splat(w[0]),
+            w01: l.splat(w[1]),
+            w10: l.splat(w[2]),
+            w11: l.splat(w[3]),
+        }
+    }
+
+    /// The bilinear samples at columns `c .. c + N` of two rows (`r0`, `r1` hold at least
+    /// `c + N + 1` values).
+    #[inline(always)]
+    pub fn sample(&self, r0: &[f32], r1: &[f32], c: usize) -> L::V {
+        let l = self.l;
+        let a = &r0[c..c + L::N + 1];
+        let b = &r1[c..c + L::N + 1];
+        let top = l.mul_add(self.w01, l.load(&a[1..]), l.mul(self.w00, l.load(a)));
+        let bottom = l.mul_add(self.w11, l.load(&b[1..]), l.mul(self.w10, l.load(b)));
+        l.add(top, bottom)
+    }
+}
+
+/// Lane masks of the last two vectors of a window row whose buffer is `stride` wide (a
+/// multiple of 8): 1 for the columns inside the window, 0 for the padding columns.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct TailMask<L: Lanes> {
+    l: L,
+    window: usize,
+    stride: usize,
+    last: L::V,
+    before: L::V,
+}
+
+impl<L: Lanes> TailMask<L> {
+    /// The masks for this window and stride.
+    #[inline(always)]
+    pub fn new(l: L, window: usize, stride: usize) -> Self {
+        let mask = |first: usize| {
+            let m: [f32; 8] = std::array::from_fn(|k| if first + k < window { 1.0 } else { 0.0 });
+            l.load(&m)
+        };
+        Self {
+            l,
+            window,
+            stride,
+            last: mask(stride - L::N),
+            before: mask(stride.saturating_sub(2 * L::N)),
+        }
+    }
+
+    /// `v` (the vector of columns `c .. c + N`) with its padding columns zeroed.
+    #[inline(always)]
+    pub fn apply(&self, c: usize, v: L::V) -> L::V {
+        if c + L::N <= self.window {
+            v
+        } else if c + L::N == self.stride {
+            self.l.mul(v, self.last)
+        } else {
+            self.l.mul(v, self.before)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check_lanes<L: Lanes>(l: L) {
+        let v: Vec<f32> = (1..=9).map(|i| i as f32).collect();
+        let a = l.load(&v);
+        let got = l.sum(l.mul_add(a, l.splat(2.0), l.sub(a, l.zero())));
+        let want: f32 = v[..L::N].iter().map(|x| 3.0 * x).sum();
+        assert_eq!(got, want);
+        let mut out = vec![0.0; L::N + 1];
+        l.store(l.add(a, l.mul(a, l.splat(0.0))), &mut out);
+        assert_eq!(&out[..L::N], &v[..L::N]);
+        assert_eq!(out[L::N], 0.0);
+        let r0: Vec<f32> = (0..L::N + 1).map(|i| i as f32).collect();
+        let r1: Vec<f32> = (0..L::N + 1).map(|i| (10 * i) as f32).collect();
+        let w = [0.1, 0.2, 0.3, 0.4];
+        let mut s = vec![0.0; L::N];
+        l.store(Weights::new(l, w).sample(&r0, &r1, 0), &mut s);
+        for (c, g) in s.iter().enumerate() {
+            let want = w[0] * r0[c] + w[1] * r0[c + 1] + w[2] * r1[c] + w[3] * r1[c + 1];
+            assert!((g - want).abs() < 1e-4, "{g} vs {want}");
+        }
+        for (window, stride) in [(21, 24), (11, 16), (3, 8)] {
+            let mask = TailMask::new(l, window, stride);
+            let mut m = vec![0.0; stride];
+            for c in (0..stride).step_by(L::N) {
+                l.store(mask.apply(c, l.splat(1.0)), &mut m[c..]);
+            }
+            let want: Vec<f32> = (0..stride)
+                .map(|c| f32::from(u8::from(c < window)))
+                .collect();
+            assert_eq!(m, want, "window {window}");
+        }
+    }
+
+    #[test]
+    fn sse_lanes_do_arithmetic_sums_and_bilinear_samples() {
+        check_lanes(Sse);
+    }
+
+    struct Check;
+    impl WithLanes for Check {
+        type Output = ();
+        #[inline(always)]
+        fn with<L: Lanes>(self, l: L) {
+            check_lanes(l);
+        }
+    }
+
+    #[test]
+    fn detected_lanes_do_arithmetic_sums_and_bilinear_samples() {
+        Isa::detect().run(Check);
+    }
+}
