@@ -3,10 +3,12 @@
 //! ```text
 //! cargo run --release -p st-traces --example bench_lk -- --frames DIR \
 //!     [--mode window|streaming] [--checks] [--grid 30] [--buffer 30] [--reps 5] [--tracks-out T.json]
+//!     [--fb PX] [--ncc R] [--window W] [--levels L]
 //! ```
 //! `window`: one `LucasKanade::track` over the whole folder from its first frame. `streaming`:
 //! one `StreamingLk::push` per frame. `--checks` keeps the forward–backward and appearance
-//! checks of `LkConfig::default()`; without it both are off, as in OpenCV. Prints one JSON line:
+//! checks of `LkConfig::default()`; without it both are off, as in OpenCV. `--fb`, `--ncc`,
+//! `--window` and `--levels` then override single parameters (for parameter sweeps). Prints one JSON line:
 //! the minimum over `--reps` of the CPU time of the run and per frame step, and every run's time.
 //! `tools/bench/lk_opencv.py` runs this alternately with OpenCV and compares.
 
@@ -31,6 +33,10 @@ struct Opts {
     buffer: usize,
     reps: usize,
     tracks_out: Option<PathBuf>,
+    fb: Option<f32>,
+    ncc: Option<f32>,
+    window: Option<usize>,
+    levels: Option<usize>,
 }
 
 fn parse() -> Result<Opts, String> {
@@ -42,6 +48,10 @@ fn parse() -> Result<Opts, String> {
         buffer: 30,
         reps: 5,
         tracks_out: None,
+        fb: None,
+        ncc: None,
+        window: None,
+        levels: None,
     };
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
@@ -54,6 +64,10 @@ fn parse() -> Result<Opts, String> {
             "--buffer" => o.buffer = val()?.parse().map_err(|e| format!("--buffer: {e}"))?,
             "--reps" => o.reps = val()?.parse().map_err(|e| format!("--reps: {e}"))?,
             "--tracks-out" => o.tracks_out = Some(PathBuf::from(val()?)),
+            "--fb" => o.fb = Some(val()?.parse().map_err(|e| format!("--fb: {e}"))?),
+            "--ncc" => o.ncc = Some(val()?.parse().map_err(|e| format!("--ncc: {e}"))?),
+            "--window" => o.window = Some(val()?.parse().map_err(|e| format!("--window: {e}"))?),
+            "--levels" => o.levels = Some(val()?.parse().map_err(|e| format!("--levels: {e}"))?),
             _ => return Err(format!("unknown argument {a}")),
         }
     }
@@ -83,7 +97,7 @@ fn run() -> Result<(), String> {
     let o = parse()?;
     let frames = load(&o.frames)?;
     let refs: Vec<&Rgb8Image> = frames.iter().collect();
-    let cfg = if o.checks {
+    let mut cfg = if o.checks {
         LkConfig::default()
     } else {
         LkConfig {
@@ -92,6 +106,10 @@ fn run() -> Result<(), String> {
             ..LkConfig::default()
         }
     };
+    cfg.fb_threshold = o.fb.unwrap_or(cfg.fb_threshold);
+    cfg.min_ncc = o.ncc.unwrap_or(cfg.min_ncc);
+    cfg.window = o.window.unwrap_or(cfg.window);
+    cfg.levels = o.levels.unwrap_or(cfg.levels);
     let grid = GridConfig {
         size: o.grid,
         margin: None,
@@ -136,7 +154,8 @@ fn run() -> Result<(), String> {
     println!(
         "{}",
         serde_json::json!({
-            "mode": o.mode, "checks": o.checks, "width": w, "height": h,
+            "mode": o.mode, "checks": o.checks, "fb": cfg.fb_threshold, "ncc": cfg.min_ncc,
+            "window": cfg.window, "levels": cfg.levels, "width": w, "height": h,
             "points": queries.len(), "steps": steps, "cpu_s_min": min,
             "cpu_s_per_step_min": min / steps.max(1) as f64,
             "streaming_step_max_s": step_max, "cpu_s_all": times,
