@@ -117,14 +117,14 @@ impl LkConfig {
     }
 }
 
-/// Builds the pyramid of one frame for this configuration.
-fn build_pyramid(cfg: &LkConfig, frame: &Rgb8Image) -> Pyramid {
-    Pyramid::build(
-        &frame.to_gray(),
+/// Rebuilds `pyr` in place as the pyramid of one frame for this configuration.
+fn build_pyramid(cfg: &LkConfig, frame: &Rgb8Image, pyr: &mut Pyramid) {
+    pyr.rebuild_rgb(
+        frame,
         cfg.window,
         cfg.levels,
         refine::padding_for(cfg.window),
-    )
+    );
 }
 
 /// Whether a position lies inside a `w x h` image (pixel centres at integer coordinates).
@@ -296,9 +296,11 @@ impl PointTracker for LucasKanade {
             vis[0] = a;
         }
         let prm = self.cfg.params();
-        let mut prev = build_pyramid(&self.cfg, first);
+        let mut prev = Pyramid::empty();
+        let mut next = Pyramid::empty();
+        build_pyramid(&self.cfg, first, &mut prev);
         for (t, frame) in frames.iter().enumerate().skip(1) {
-            let next = build_pyramid(&self.cfg, frame);
+            build_pyramid(&self.cfg, frame, &mut next);
             for i in 0..n {
                 if alive[i] {
                     match step_point(&self.cfg, &prm, &prev, &next, pos[i], &mut self.scratch) {
@@ -309,7 +311,7 @@ impl PointTracker for LucasKanade {
                 tracks.points[i][t] = pos[i];
                 tracks.visible[i][t] = alive[i];
             }
-            prev = next;
+            std::mem::swap(&mut prev, &mut next);
         }
         Ok(tracks)
     }

@@ -4,7 +4,9 @@
 //! As OpenCV's `buildOpticalFlowPyramid` and `calcOpticalFlowPyrLK` do, image planes are padded
 //! by reflection without the edge pixel (`BORDER_REFLECT_101`) and gradient planes by zeros.
 
+#[cfg(test)]
 use st_core::GrayImage;
+use st_core::Rgb8Image;
 
 /// A padded `f32` plane: pixel `(x, y)` of the `w x h` image lives at
 /// `data[(y + pad) * stride + x + pad]`.
@@ -52,23 +54,143 @@ pub(crate) struct Pyramid {
     pub levels: Vec<Level>,
 }
 
+impl Plane {
+    /// An all-zero `w x h` plane padded by `pad`.
+    fn zeros(w: usize, h: usize, pad: usize) -> Self {
+        let stride = w + 2 * pad;
+        Self {
+            w,
+            h,
+            pad,
+            stride,
+            data: vec![0.0; stride * (h + 2 * pad)],
+        }
+    }
+
+    /// Row `y` of the image, without its padding.
+    fn row_mut(&mut self, y: usize) -> &mut [f32] {
+        let i = self.index(0, y as isize);
+        &mut self.data[i..i + self.w]
+    }
+
+    /// Fills the padding by reflection without the edge pixel (`BORDER_REFLECT_101`) from the
+    /// image inside.
+    fn pad_reflect101(&mut self) {
+        let (w, h, pad, stride) = (self.w, self.h, self.pad, self.stride);
+        for y in 0..h {
+            let row = &mut self.data[(y + pad) * stride..(y + pad + 1) * stride];
+            for c in 0..pad {
+                row[c] = row[pad + reflect101(c as isize - pad as isize, w)];
+                let right = pad + w + c;
+                row[right] = row[pad + reflect101((w + c) as isize, w)];
+            }
+        }
+        for r in 0..pad {
+            let top = pad + reflect101(r as isize - pad as isize, h);
+            self.data
+                .copy_within(top * stride..(top + 1) * stride, r * stride);
+            let bottom = pad + h + r;
+            let src = pad + reflect101((h + r) as isize, h);
+            self.data
+                .copy_within(src * stride..(src + 1) * stride, bottom * stride);
+        }
+    }
+}
+
+impl Level {
+    /// Whether the planes have this size and padding (so that they can be rebuilt in place).
+    fn fits(&self, w: usize, h: usize, pad: usize) -> bool {
+        (self.img.w, self.img.h, self.img.pad) == (w, h, pad)
+    }
+
+    /// Zeroed planes of this size.
+    fn zeros(w: usize, h: usize, pad: usize) -> Self {
+        Self {
+            img: Plane::zeros(w, h, pad),
+            dx: Plane::zeros(w, h, pad),
+            dy: Plane::zeros(w, h, pad),
+        }
+    }
+}
+
 impl Pyramid {
+    /// An empty pyramid, to be filled by [`Pyramid::rebuild_rgb`].
+    pub fn empty() -> Self {
+        Self { levels: Vec::new() }
+    }
+
     /// Builds up to `max_level + 1` levels of `gray`, stopping (as OpenCV does) before a level
     /// whose width or height would be at most `window`. Planes are padded by `pad` pixels.
+    #[cfg(test)]
     pub fn build(gray: &GrayImage, window: usize, max_level: usize, pad: usize) -> Self {
-        let mut levels = Vec::with_capacity(max_level + 1);
-        let mut cur = gray.clone();
-        for level in 0..=max_level {
-            if level > 0 {
-                let (nw, nh) = (cur.width.div_ceil(2), cur.height.div_ceil(2));
-                if nw <= window || nh <= window {
-                    break;
-                }
-                cur = pyr_down(&cur);
+        let mut p = Self::empty();
+        let (w, h) = (gray.width, gray.height);
+        p.rebuild(w, h, window, max_level, pad, |img| {
+            for (y, src) in gray.data.chunks_exact(w).enumerate() {
+                img.row_mut(y).copy_from_slice(src);
             }
-            levels.push(make_level(&cur, pad));
+        });
+        p
+    }
+
+    /// Rebuilds this pyramid in place (reusing its buffers when the size is unchanged) from
+    /// the grey values of `frame` (`0.299 R + 0.587 G + 0.114 B`, as
+    /// [`st_core::Rgb8Image::to_gray`]), with the levels of [`Pyramid::build`].
+    pub fn rebuild_rgb(&mut self, frame: &Rgb8Image, window: usize, max_level: usize, pad: usize) {
+        let (w, h) = (frame.width, frame.height);
+        self.rebuild(w, h, window, max_level, pad, |img| {
+            for (y, src) in frame.data.chunks_exact(3 * w).enumerate() {
+                for (o, p) in img.row_mut(y).iter_mut().zip(src.chunks_exact(3)) {
+                    *o =
+                        0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2]);
+                }
+            }
+        });
+    }
+
+    /// The common part of the builders: `fill` writes the level-0 image inside its padding.
+    fn rebuild(
+        &mut self,
+        w: usize,
+        h: usize,
+        window: usize,
+        max_level: usize,
+        pad: usize,
+        fill: impl FnOnce(&mut Plane),
+    ) {
+        let mut sizes = vec![(w, h)];
+        for _ in 0..max_level {
+            let (pw, ph) = sizes[sizes.len() - 1];
+            let (nw, nh) = (pw.div_ceil(2), ph.div_ceil(2));
+            if nw <= window || nh <= window {
+                break;
+            }
+            sizes.push((nw, nh));
         }
-        Self { levels }
+        self.levels.truncate(sizes.len());
+        for (k, &(lw, lh)) in sizes.iter().enumerate() {
+            match self.levels.get(k) {
+                Some(l) if l.fits(lw, lh, pad) => {}
+                Some(_) => self.levels[k] = Level::zeros(lw, lh, pad),
+                None => self.levels.push(Level::zeros(lw, lh, pad)),
+            }
+        }
+        let Some(base) = self.levels.first_mut() else {
+            return;
+        };
+        fill(&mut base.img);
+        base.img.pad_reflect101();
+        scharr(base);
+        let mut vrow = Vec::new();
+        for k in 1..self.levels.len() {
+            let (done, rest) = self.levels.split_at_mut(k);
+            let (Some(finer), Some(level)) = (done.last(), rest.first_mut()) else {
+                break;
+            };
+            pyr_down_padded(&finer.img, &mut level.img, &mut vrow);
+            level.img.pad_reflect101();
+            scharr(level);
+        }
     }
 
     /// Width and height of level 0.
@@ -95,7 +217,9 @@ pub(crate) fn reflect101(mut p: isize, len: usize) -> usize {
 }
 
 /// OpenCV's `pyrDown`: the 5x5 kernel `[1 4 6 4 1]^T [1 4 6 4 1] / 256`, every second pixel,
-/// output `ceil(w/2) x ceil(h/2)`, reflect-101 borders.
+/// output `ceil(w/2) x ceil(h/2)`, reflect-101 borders (the reference for the in-place
+/// builder's `pyr_down_padded`).
+#[cfg(test)]
 pub(crate) fn pyr_down(src: &GrayImage) -> GrayImage {
     let (w, h) = (src.width, src.height);
     let (dw, dh) = (w.div_ceil(2), h.div_ceil(2));
@@ -136,51 +260,47 @@ pub(crate) fn pyr_down(src: &GrayImage) -> GrayImage {
     out
 }
 
-/// The level planes of one image: reflect-101 padded image, zero-padded Scharr gradients.
-fn make_level(img: &GrayImage, pad: usize) -> Level {
-    let (w, h) = (img.width, img.height);
-    let stride = w + 2 * pad;
-    let ph = h + 2 * pad;
-    let plane = |data| Plane {
-        w,
-        h,
-        pad,
-        stride,
-        data,
-    };
-    let mut padded = vec![0.0f32; stride * ph];
-    let colmap: Vec<usize> = (0..stride)
-        .map(|c| reflect101(c as isize - pad as isize, w))
-        .collect();
-    for (r, row) in padded.chunks_exact_mut(stride).enumerate() {
-        let sy = reflect101(r as isize - pad as isize, h);
-        let src = &img.data[sy * w..(sy + 1) * w];
-        for (o, &c) in row.iter_mut().zip(&colmap) {
-            *o = src[c];
+/// OpenCV's `pyrDown` of the padded plane `src` (reflect-101 padding of at least 2) into the
+/// image inside `dst` (`ceil(w/2) x ceil(h/2)`); the same sums as [`pyr_down`].
+fn pyr_down_padded(src: &Plane, dst: &mut Plane, vrow: &mut Vec<f32>) {
+    let ss = src.stride;
+    // Vertical pass over columns -2 .. w + 2 of the source.
+    vrow.clear();
+    vrow.resize(src.w + 4, 0.0);
+    for y in 0..dst.h {
+        let i0 = src.index(-2, 2 * y as isize - 2);
+        let n = src.w + 4;
+        let s: [&[f32]; 5] = std::array::from_fn(|k| &src.data[i0 + k * ss..i0 + k * ss + n]);
+        for (x, v) in vrow.iter_mut().enumerate() {
+            *v = s[0][x] + s[4][x] + 4.0 * (s[1][x] + s[3][x]) + 6.0 * s[2][x];
+        }
+        for (x, o) in dst.row_mut(y).iter_mut().enumerate() {
+            let c = &vrow[2 * x..2 * x + 5];
+            *o = (c[0] + c[4] + 4.0 * (c[1] + c[3]) + 6.0 * c[2]) * (1.0 / 256.0);
         }
     }
-    let mut dx = vec![0.0f32; stride * ph];
-    let mut dy = vec![0.0f32; stride * ph];
-    // Scharr on the image with reflect-101 borders: the padded plane already holds them.
-    let img_plane = plane(padded);
-    for y in 0..h {
-        let c = img_plane.index(0, y as isize);
+}
+
+/// Scharr gradients (divided by 32) of the level's padded image into the inside of its
+/// gradient planes; their padding stays zero.
+fn scharr(level: &mut Level) {
+    let img = &level.img;
+    let stride = img.stride;
+    let d = &img.data;
+    for y in 0..img.h {
+        let c = img.index(0, y as isize);
         let up = c - stride;
         let dn = c + stride;
-        let d = &img_plane.data;
-        for x in 0..w {
+        let dx = &mut level.dx.data[c..c + img.w];
+        let dy = &mut level.dy.data[c..c + img.w];
+        for (x, (ox, oy)) in dx.iter_mut().zip(dy.iter_mut()).enumerate() {
             let (u, m, b) = (up + x, c + x, dn + x);
             let gx =
                 3.0 * (d[u + 1] - d[u - 1] + d[b + 1] - d[b - 1]) + 10.0 * (d[m + 1] - d[m - 1]);
             let gy = 3.0 * (d[b - 1] - d[u - 1] + d[b + 1] - d[u + 1]) + 10.0 * (d[b] - d[u]);
-            dx[m] = gx * (1.0 / 32.0);
-            dy[m] = gy * (1.0 / 32.0);
+            *ox = gx * (1.0 / 32.0);
+            *oy = gy * (1.0 / 32.0);
         }
-    }
-    Level {
-        img: img_plane,
-        dx: plane(dx),
-        dy: plane(dy),
     }
 }
 
@@ -236,6 +356,45 @@ mod tests {
             l.img.data[l.img.index(-1, 0)],
             l.img.data[l.img.index(1, 0)]
         );
+    }
+
+    #[test]
+    fn in_place_rgb_rebuild_matches_the_reference_pyramid() {
+        let (w, h) = (67, 45);
+        let data: Vec<u8> = (0..w * h * 3)
+            .map(|i| ((i * 37 + i / 7) % 251) as u8)
+            .collect();
+        let rgb = Rgb8Image::from_raw(w, h, data).unwrap();
+        let gray = rgb.to_gray();
+        let mut p = Pyramid::empty();
+        for _ in 0..2 {
+            p.rebuild_rgb(&rgb, 5, 3, 9);
+            assert_eq!(p.levels.len(), 4); // 67x45, 34x23, 17x12, 9x6
+            let mut cur = gray.clone();
+            for (k, l) in p.levels.iter().enumerate() {
+                if k > 0 {
+                    cur = pyr_down(&cur);
+                }
+                assert_eq!((l.img.w, l.img.h), (cur.width, cur.height));
+                for y in -9..(cur.height as isize + 9) {
+                    for x in -9..(cur.width as isize + 9) {
+                        let want = cur.get(reflect101(x, cur.width), reflect101(y, cur.height));
+                        assert_eq!(l.img.data[l.img.index(x, y)], want, "level {k} ({x}, {y})");
+                    }
+                }
+                let inside = |x: isize, y: isize| {
+                    x >= 0 && y >= 0 && x < cur.width as isize && y < cur.height as isize
+                };
+                for y in -9..(cur.height as isize + 9) {
+                    for x in -9..(cur.width as isize + 9) {
+                        if !inside(x, y) {
+                            assert_eq!(l.dx.data[l.dx.index(x, y)], 0.0);
+                            assert_eq!(l.dy.data[l.dy.index(x, y)], 0.0);
+                        }
+                    }
+                }
+            }
+        }
     }
 
     #[test]

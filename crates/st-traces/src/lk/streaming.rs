@@ -44,6 +44,8 @@ pub struct StreamingLk {
     prm: Params,
     scratch: Scratch,
     prev: Option<Pyramid>,
+    /// The pyramid before `prev`, kept so that its buffers are reused for the next frame.
+    spare: Pyramid,
     size: (usize, usize),
     pushed: usize,
     seeds: Vec<[f32; 2]>,
@@ -64,6 +66,7 @@ impl StreamingLk {
             prm: cfg.params(),
             scratch: Scratch::default(),
             prev: None,
+            spare: Pyramid::empty(),
             size: (0, 0),
             pushed: 0,
             seeds: Vec::new(),
@@ -114,7 +117,8 @@ impl StreamingLk {
         } else {
             check_frame_size(frame, &what, self.size.0, self.size.1)?;
         }
-        let next = build_pyramid(&self.cfg, frame);
+        let mut next = std::mem::replace(&mut self.spare, Pyramid::empty());
+        build_pyramid(&self.cfg, frame, &mut next);
         if let Some(prev) = &self.prev {
             for slot in &mut self.slot_track {
                 let Some(ti) = *slot else { continue };
@@ -157,7 +161,9 @@ impl StreamingLk {
                 });
             }
         }
-        self.prev = Some(next);
+        if let Some(old) = self.prev.replace(next) {
+            self.spare = old;
+        }
         self.pushed += 1;
         Ok(())
     }
