@@ -14,6 +14,11 @@
 //!   frame through the whole clip, frame to frame.
 //! - [`StreamingLk`] is the *streaming* mode: every pushed frame advances each live track by one
 //!   frame (cost independent of the buffer length) and re-seeds dead grid points.
+//!
+//! Speed: each frame's pyramid (image and Scharr gradients per level) is built once, in place in
+//! reused buffers, and serves both as the "next" frame of one step and the "previous" frame of
+//! the next one (and both directions of the forward–backward check). The per-point loops run on
+//! explicit SIMD lanes (`lanes`): AVX2+FMA when the CPU has it, checked at run time, else SSE.
 
 mod lanes;
 mod pyramid;

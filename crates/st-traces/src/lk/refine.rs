@@ -4,9 +4,9 @@
 //! For each level the template window around the previous position is sampled once (image and
 //! gradients, with the four bilinear weights fixed by the sub-pixel offset), the 2x2 gradient
 //! matrix is formed and its minimum eigenvalue checked, then Newton steps move the estimate in
-//! the next image. Window rows are stored with a stride rounded up to 8 and zeros in
-//! the extra columns, so the inner loops run over whole SSE lanes ([`super::lanes`]); nothing allocates
-//! per point.
+//! the next image. Window rows are stored with a stride rounded up to 8 and zeros in the extra
+//! columns, so the inner loops run over whole vectors of [`super::lanes`] (4 or 8 lanes, one
+//! partial sum per lane); nothing allocates per point.
 
 use super::pyramid::{Level, Pyramid};
 
