@@ -31,6 +31,9 @@ pub struct Args {
     /// primitive scenes).
     #[arg(long)]
     assets: Option<PathBuf>,
+    /// The point tracker of the Spatial Traces.
+    #[command(flatten)]
+    tracker: super::tracker::TrackerArgs,
 }
 
 /// Runs `stvla demo`.
@@ -51,7 +54,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             unnorm_key: None,
             depth: st_policy::DepthSource::Observation,
             seed: 0,
-            tracker: super::tracker::TrackerArgs::default(),
+            tracker: a.tracker.clone(),
         },
         tasks: "all".into(),
         episodes: a.episode.to_string(),
