@@ -3,7 +3,7 @@
 //! physics substeps, evaluates the metrics and renders the observation.
 
 use std::collections::BTreeMap;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use rapier3d::prelude::SharedShape;
 use st_core::{Action, DepthMap, Intrinsics, Pose, Rgb8Image};
@@ -14,10 +14,13 @@ use crate::error::{Result, SimError};
 use crate::math::{to_pose, Iso, Quat, V3};
 use crate::mesh::RenderMesh;
 use crate::metrics::{bbox_world, finger_flag, moved_flags, OnTarget, StepFlags};
-use crate::physics::{compound_shape, BodyKind, World, SUBSTEPS};
-use crate::render::{label, render, DrawItem, Frame};
-use crate::robot::RobotModel;
+use crate::physics::{compound_shape, finger_shape, BodyKind, World, SUBSTEPS};
+use crate::render::{label, DrawItem, Frame, Layer};
+use crate::robot::{JointKind, RobotModel};
 use crate::tasks::{layout, sink_pose, Task};
+
+/// Background colour without a background photo (primitive scenes).
+const PLAIN: [u8; 3] = [150, 150, 155];
 
 /// Gripper command `-1..1` to finger target (spec: linear onto 0.014..0.038 m).
 #[must_use]
@@ -157,6 +160,8 @@ struct Episode {
     target: Iso,
     t: usize,
     streak: usize,
+    /// The scenery that never moves, drawn once on the first render.
+    scenery: OnceLock<Layer>,
 }
 
 /// The simulator.
@@ -164,6 +169,8 @@ pub struct Env {
     cfg: EnvConfig,
     robot: RobotModel,
     robot_shapes: Vec<Option<SharedShape>>,
+    /// Links whose pose never changes (fixed joints all the way to the base).
+    fixed_links: Vec<bool>,
     info: BTreeMap<String, ModelInfo>,
     objects: BTreeMap<String, Arc<LoadedObject>>,
     backgrounds: BTreeMap<&'static str, Option<Rgb8Image>>,
@@ -190,7 +197,28 @@ impl Env {
             }
         }
         let robot = RobotModel::load(&cfg.assets)?;
-        let robot_shapes = robot.collision.iter().map(|p| compound_shape(p)).collect();
+        let robot_shapes = robot
+            .collision
+            .iter()
+            .enumerate()
+            .map(
+                |(li, p)| match robot.joints.iter().find(|j| j.child == li) {
+                    Some(j) if j.kind == JointKind::Prismatic => {
+                        // A finger closes against its joint axis.
+                        let a = -j.axis;
+                        finger_shape(p, [a.x as f32, a.y as f32, a.z as f32])
+                    }
+                    _ => compound_shape(p),
+                },
+            )
+            .collect();
+        let mut fixed_links = vec![false; robot.links.len()];
+        if let Some(root) = fixed_links.first_mut() {
+            *root = true;
+        }
+        for j in &robot.joints {
+            fixed_links[j.child] = fixed_links[j.parent] && j.kind == JointKind::Fixed;
+        }
         let info = match &cfg.assets {
             AssetSource::Folder(root) => load_info(root)?,
             AssetSource::Primitives => BTreeMap::new(),
@@ -200,6 +228,7 @@ impl Env {
             cfg,
             robot,
             robot_shapes,
+            fixed_links,
             info,
             objects: BTreeMap::new(),
             backgrounds: BTreeMap::new(),
@@ -328,8 +357,15 @@ impl Env {
             target,
             t: 0,
             streak: 0,
+            scenery: OnceLock::new(),
         });
         self.observe(true)
+    }
+
+    /// The physics world of the current episode (read-only, for diagnostics).
+    #[must_use]
+    pub fn world(&self) -> Option<&World> {
+        self.ep.as_ref().map(|e| &e.world)
     }
 
     /// The current episode's task, id and seed.
@@ -432,24 +468,39 @@ impl Env {
     /// Renders the current scene at the configured resolution.
     pub fn render_frame(&self) -> Result<Frame> {
         let ep = self.ep.as_ref().ok_or(SimError::NotReset)?;
-        Ok(self.render_with(ep, &ep.camera))
+        Ok(self.render_episode(ep))
     }
 
-    fn render_with(&self, ep: &Episode, cam: &Camera) -> Frame {
+    /// Renders every item from scratch in one pass, without the scenery layer: the reference that
+    /// [`Env::render_frame`] equals (slower; for tests).
+    pub fn render_frame_uncached(&self) -> Result<Frame> {
+        let ep = self.ep.as_ref().ok_or(SimError::NotReset)?;
+        let mut items = self.items(ep, true);
+        items.extend(self.items(ep, false));
+        let bg = self
+            .backgrounds
+            .get(ep.task.background_file())
+            .and_then(|b| b.as_ref());
+        Ok(crate::render::render(&ep.camera, &items, bg, PLAIN))
+    }
+
+    /// The items of the scene: those that never move (`scenery`) or the others.
+    fn items(&self, ep: &Episode, scenery: bool) -> Vec<DrawItem<'_>> {
         let w = &ep.world;
         let (src_name, tgt_name) = ep.task.models();
         let primitive = self.cfg.assets == AssetSource::Primitives;
         let mut items: Vec<DrawItem<'_>> = Vec::new();
-        let table_z = ep.task.table_z();
-        items.push(DrawItem {
-            meshes: &self.table,
-            pose: Iso::translation(-0.1, 0.0, table_z - 0.05),
-            label: label::BACKGROUND,
-            rgb: primitive,
-        });
+        if scenery {
+            items.push(DrawItem {
+                meshes: &self.table,
+                pose: Iso::translation(-0.1, 0.0, ep.task.table_z() - 0.05),
+                label: label::BACKGROUND,
+                rgb: primitive,
+            });
+        }
         let links = w.link_poses(&self.robot);
         for (li, pose) in links.iter().enumerate() {
-            if !self.robot.visuals[li].is_empty() {
+            if !self.robot.visuals[li].is_empty() && self.fixed_links[li] == scenery {
                 items.push(DrawItem {
                     meshes: &self.robot.visuals[li],
                     pose: *pose,
@@ -469,23 +520,38 @@ impl Env {
                 });
             }
         };
-        push(src_name, ep.src, label::SOURCE, true);
-        push(tgt_name, ep.tgt, label::TARGET, !overlay);
-        for &i in &ep.others {
-            push("sink", i, label::OTHER, !overlay);
+        if scenery {
+            // The locked sink.
+            for &i in &ep.others {
+                push("sink", i, label::OTHER, !overlay);
+            }
+        } else {
+            push(src_name, ep.src, label::SOURCE, true);
+            push(tgt_name, ep.tgt, label::TARGET, !overlay);
         }
-        let bg = self
-            .backgrounds
-            .get(ep.task.background_file())
-            .and_then(|b| b.as_ref());
-        render(cam, &items, bg, [150, 150, 155])
+        items
+    }
+
+    /// Draws the moving items over the episode's scenery layer (drawn on the first call).
+    fn render_episode(&self, ep: &Episode) -> Frame {
+        let cam = &ep.camera;
+        let scenery = ep.scenery.get_or_init(|| {
+            let bg = self
+                .backgrounds
+                .get(ep.task.background_file())
+                .and_then(|b| b.as_ref());
+            let mut layer = Layer::new(cam, bg, PLAIN);
+            layer.draw(cam, &self.items(ep, true));
+            layer
+        });
+        scenery.frame(cam, &self.items(ep, false))
     }
 
     fn observe(&self, with_images: bool) -> Result<Observation> {
         let ep = self.ep.as_ref().ok_or(SimError::NotReset)?;
         let q = ep.world.qpos(&self.robot);
         let (rgb, depth, seg) = if with_images {
-            let f = self.render_with(ep, &ep.camera);
+            let f = self.render_episode(ep);
             (f.rgb, f.depth, f.seg)
         } else {
             (

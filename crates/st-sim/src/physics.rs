@@ -78,6 +78,62 @@ pub fn compound_shape(pieces: &[Vec<[f32; 3]>]) -> Option<SharedShape> {
     }
 }
 
+/// Depth (metres) within which hull points count as the finger's inner pad.
+const PAD_TOLERANCE: f32 = 5e-5;
+
+/// The collision shape of a finger: the convex hull of its pieces with the inner pad (the points
+/// within 0.05 mm of the extreme along `inward`, the closing direction in the link frame) replaced
+/// by the four corners of their bounding rectangle.
+///
+/// The WidowX finger's pad is a 3.8 x 23.8 mm rectangle with rounded corners. parry merges
+/// adjacent hull triangles whose normals differ by less than about 1.5 degrees into one face and
+/// keeps the first triangle's normal, so the rounded corners chain the slanted face from the pad
+/// to the fingertip into one non-planar face whose normal leans 3.3 degrees sideways (mirrored on
+/// the other finger). Its contact with a cube's edge then collapses to one point at one end of the
+/// edge on each finger, at opposite ends: a couple that twists a squeezed cube about the vertical
+/// until its diagonal pries the fingers open. Square corners (at most 0.7 mm more material) give
+/// planar faces and two-point line contacts, as PhysX's patch contacts do.
+pub fn finger_shape(pieces: &[Vec<[f32; 3]>], inward: [f32; 3]) -> Option<SharedShape> {
+    let d = Vector::new(inward[0], inward[1], inward[2]).normalize_or_zero();
+    if d == Vector::ZERO {
+        return compound_shape(pieces);
+    }
+    // The two link axes across `inward` (it is along a link axis for the WidowX).
+    let k = (0..3)
+        .max_by(|&a, &b| d[a].abs().total_cmp(&d[b].abs()))
+        .unwrap_or(1);
+    let axes = [Vector::X, Vector::Y, Vector::Z];
+    let (u, v) = (axes[(k + 1) % 3], axes[(k + 2) % 3]);
+    let mut pts: Vec<Vector> = pieces
+        .iter()
+        .flatten()
+        .map(|p| Vector::new(p[0], p[1], p[2]))
+        .collect();
+    let depth = pts
+        .iter()
+        .map(|p| p.dot(d))
+        .fold(f32::NEG_INFINITY, f32::max);
+    if !depth.is_finite() {
+        return None;
+    }
+    let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+    for p in pts.iter().filter(|p| p.dot(d) > depth - PAD_TOLERANCE) {
+        for (i, a) in [u, v].iter().enumerate() {
+            lo[i] = lo[i].min(p.dot(*a));
+            hi[i] = hi[i].max(p.dot(*a));
+        }
+    }
+    pts.retain(|p| p.dot(d) <= depth - PAD_TOLERANCE);
+    for a in [lo[0], hi[0]] {
+        for b in [lo[1], hi[1]] {
+            // The pad's plane, off the link axes' plane by `depth` along `d`.
+            let p = u * a + v * b;
+            pts.push(p + d * (depth - p.dot(d)));
+        }
+    }
+    SharedShape::convex_hull(&pts)
+}
+
 /// How an object takes part in the physics.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BodyKind {
@@ -138,7 +194,10 @@ impl World {
         world.integration_parameters.normalized_allowed_linear_error = 1e-4;
         world.integration_parameters.contact_softness = SpringCoefficients::new(120.0, 10.0);
         world.integration_parameters.static_contact_softness = SpringCoefficients::new(120.0, 10.0);
-        world.integration_parameters.num_solver_iterations = 8;
+        // 8 iterations leave a grasped eggplant slipping out of the fingers during the carry in 3
+        // of the 24 episodes (the expert's SR 21/24); 16 hold it (24/24) for about 1 ms more
+        // physics per control step.
+        world.integration_parameters.num_solver_iterations = 16;
         // Contact recycling keeps points stale by up to 5 cm and clustering moves the impulses out of
         // the manifolds; at the centimetre scale of these objects both make resting bodies creep.
         world.integration_parameters.contact_recycling = false;
@@ -468,5 +527,41 @@ impl World {
     pub fn link_poses(&self, robot: &RobotModel) -> Vec<Iso> {
         let q = self.qpos(robot);
         robot.fk(&q).into_iter().map(|p| self.base * p).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_finger_pad_gets_square_corners_and_keeps_its_depth() {
+        // A slab whose inner (-y) pad is a rounded rectangle: x within +-2 mm, z within +-12 mm.
+        let mut pts = vec![];
+        for x in [-0.01f32, 0.04] {
+            for z in [-0.013f32, 0.013] {
+                pts.push([x, -0.009, z]);
+                pts.push([x, 0.005, z]);
+            }
+        }
+        for k in 0..16 {
+            let a = k as f32 / 16.0 * std::f32::consts::TAU;
+            let (x, z) = (0.0015 * a.cos(), 0.0115 * a.sin());
+            pts.push([x.clamp(-0.002, 0.002), -0.011, z.clamp(-0.012, 0.012)]);
+        }
+        let shape = finger_shape(&[pts], [0.0, -1.0, 0.0]).unwrap();
+        let hull = shape.as_convex_polyhedron().unwrap();
+        let pad: Vec<_> = hull.points().iter().filter(|p| p.y < -0.0109).collect();
+        assert_eq!(pad.len(), 4, "{pad:?}");
+        for p in pad {
+            assert!((p.x.abs() - 0.0015).abs() < 1e-6 && (p.z.abs() - 0.0115).abs() < 1e-6);
+            assert!((p.y + 0.011).abs() < 1e-7);
+        }
+        let face = hull
+            .faces()
+            .iter()
+            .find(|f| f.normal.y < -0.999)
+            .expect("a flat pad face");
+        assert_eq!(face.num_vertices_or_edges, 4);
     }
 }

@@ -2,6 +2,8 @@
 //! with perspective-correct texturing, two-sided Lambert shading and the "visual matching"
 //! background overlay.
 
+use std::sync::Arc;
+
 use st_core::{DepthMap, Rgb8Image};
 
 use crate::camera::Camera;
@@ -49,6 +51,92 @@ pub struct Frame {
 
 const NEAR: f32 = 0.01;
 
+/// A partly drawn frame: z-buffer, segmentation and final colours, over a background.
+///
+/// The camera of an episode never moves, so the scenery that never moves either (table, sink,
+/// robot base) is drawn once into a layer; each step copies it and draws only the moving items
+/// over it with the z-test ([`Layer::frame`]). Pixels an item with `rgb = false` covers show the
+/// background, exactly as when everything is drawn at once.
+#[derive(Clone, Debug)]
+pub struct Layer {
+    width: usize,
+    height: usize,
+    /// z-depth, `INFINITY` where nothing was drawn.
+    zbuf: Vec<f32>,
+    seg: Vec<u8>,
+    /// Final RGB bytes: an item's shaded colour, or the background.
+    rgb: Vec<u8>,
+    /// The background at this resolution (shared by copies of the layer).
+    background: Arc<[u8]>,
+}
+
+impl Layer {
+    /// An empty layer of the camera's size over `background` (resized by nearest neighbour if the
+    /// sizes differ) or, without one, the colour `plain`.
+    #[must_use]
+    pub fn new(cam: &Camera, background: Option<&Rgb8Image>, plain: [u8; 3]) -> Self {
+        let (w, h) = (cam.width, cam.height);
+        let mut bg = Vec::with_capacity(w * h * 3);
+        for y in 0..h {
+            for x in 0..w {
+                let px = match background {
+                    Some(b) => b.pixel(x * b.width / w, y * b.height / h),
+                    None => plain,
+                };
+                bg.extend_from_slice(&px);
+            }
+        }
+        Self {
+            width: w,
+            height: h,
+            zbuf: vec![f32::INFINITY; w * h],
+            seg: vec![label::BACKGROUND; w * h],
+            rgb: bg.clone(),
+            background: bg.into(),
+        }
+    }
+
+    /// Draws `items` into the layer with the z-test (a nearer or equal pixel already drawn wins).
+    pub fn draw(&mut self, cam: &Camera, items: &[DrawItem<'_>]) {
+        debug_assert_eq!((cam.width, cam.height), (self.width, self.height));
+        for item in items {
+            draw_item(cam, item, self);
+        }
+    }
+
+    /// A copy of the layer with `items` drawn over it, as a frame.
+    #[must_use]
+    pub fn frame(&self, cam: &Camera, items: &[DrawItem<'_>]) -> Frame {
+        let mut l = self.clone();
+        l.draw(cam, items);
+        l.into_frame()
+    }
+
+    /// The finished frame: depth 0 where nothing was drawn.
+    #[must_use]
+    pub fn into_frame(self) -> Frame {
+        let mut depth = self.zbuf;
+        for z in &mut depth {
+            if !z.is_finite() {
+                *z = 0.0;
+            }
+        }
+        Frame {
+            rgb: Rgb8Image {
+                width: self.width,
+                height: self.height,
+                data: self.rgb,
+            },
+            depth: DepthMap {
+                width: self.width,
+                height: self.height,
+                data: depth,
+            },
+            seg: self.seg,
+        }
+    }
+}
+
 /// Renders the items. Pixels not covered by an item with `rgb = true` take `background` (resized
 /// by nearest neighbour if the sizes differ) or `plain` when there is none.
 #[must_use]
@@ -58,125 +146,83 @@ pub fn render(
     background: Option<&Rgb8Image>,
     plain: [u8; 3],
 ) -> Frame {
-    let (w, h) = (cam.width, cam.height);
-    let mut zbuf = vec![f32::INFINITY; w * h];
-    let mut color = vec![[0.0f32; 3]; w * h];
-    let mut seg = vec![label::BACKGROUND; w * h];
-    let mut own = vec![false; w * h];
+    let mut l = Layer::new(cam, background, plain);
+    l.draw(cam, items);
+    l.into_frame()
+}
+
+fn draw_item(cam: &Camera, item: &DrawItem<'_>, tg: &mut Layer) {
     let k = cam.intrinsics;
     let light = nalgebra::Vector3::new(0.3f32, -0.5, -1.0).normalize();
     let cam_rot = cam.world_to_cam.rotation.cast::<f32>();
     let light_cam = cam_rot * (-light);
-    for item in items {
-        let m = (cam.world_to_cam * item.pose)
-            .to_homogeneous()
-            .cast::<f32>();
-        for mesh in item.meshes {
-            let pts: Vec<[f32; 3]> = mesh
-                .positions
-                .iter()
-                .map(|p| {
-                    [
-                        m[(0, 0)] * p[0] + m[(0, 1)] * p[1] + m[(0, 2)] * p[2] + m[(0, 3)],
-                        m[(1, 0)] * p[0] + m[(1, 1)] * p[1] + m[(1, 2)] * p[2] + m[(1, 3)],
-                        m[(2, 0)] * p[0] + m[(2, 1)] * p[1] + m[(2, 2)] * p[2] + m[(2, 3)],
-                    ]
-                })
-                .collect();
-            let tex = if mesh.uvs.is_empty() {
-                None
+    let m = (cam.world_to_cam * item.pose)
+        .to_homogeneous()
+        .cast::<f32>();
+    for mesh in item.meshes {
+        let pts: Vec<[f32; 3]> = mesh
+            .positions
+            .iter()
+            .map(|p| {
+                [
+                    m[(0, 0)] * p[0] + m[(0, 1)] * p[1] + m[(0, 2)] * p[2] + m[(0, 3)],
+                    m[(1, 0)] * p[0] + m[(1, 1)] * p[1] + m[(1, 2)] * p[2] + m[(1, 3)],
+                    m[(2, 0)] * p[0] + m[(2, 1)] * p[1] + m[(2, 2)] * p[2] + m[(2, 3)],
+                ]
+            })
+            .collect();
+        let tex = if mesh.uvs.is_empty() {
+            None
+        } else {
+            mesh.texture.as_deref()
+        };
+        for t in &mesh.triangles {
+            let idx = [t[0] as usize, t[1] as usize, t[2] as usize];
+            let tri = idx.map(|i| Vert {
+                p: pts[i],
+                uv: if tex.is_some() { mesh.uvs[i] } else { [0.0; 2] },
+            });
+            let e1 = sub(tri[1].p, tri[0].p);
+            let e2 = sub(tri[2].p, tri[0].p);
+            let n = nalgebra::Vector3::new(
+                e1[1] * e2[2] - e1[2] * e2[1],
+                e1[2] * e2[0] - e1[0] * e2[2],
+                e1[0] * e2[1] - e1[1] * e2[0],
+            );
+            let nn = n.norm();
+            let shade = if nn > 0.0 {
+                0.55 + 0.45 * (n.dot(&light_cam) / nn).abs()
             } else {
-                mesh.texture.as_deref()
+                1.0
             };
-            for t in &mesh.triangles {
-                let idx = [t[0] as usize, t[1] as usize, t[2] as usize];
-                let tri = idx.map(|i| Vert {
-                    p: pts[i],
-                    uv: if tex.is_some() { mesh.uvs[i] } else { [0.0; 2] },
-                });
-                let e1 = sub(tri[1].p, tri[0].p);
-                let e2 = sub(tri[2].p, tri[0].p);
-                let n = nalgebra::Vector3::new(
-                    e1[1] * e2[2] - e1[2] * e2[1],
-                    e1[2] * e2[0] - e1[0] * e2[2],
-                    e1[0] * e2[1] - e1[1] * e2[0],
-                );
-                let nn = n.norm();
-                let shade = if nn > 0.0 {
-                    0.55 + 0.45 * (n.dot(&light_cam) / nn).abs()
-                } else {
-                    1.0
-                };
-                let style = Style {
-                    label: item.label,
-                    rgb: item.rgb,
-                    shade,
-                    tex,
-                    flat: mesh.color,
-                };
-                let mut tris = [tri; 2];
-                let n_tris = if tri.iter().all(|v| v.p[2] >= NEAR) {
-                    1
-                } else {
-                    let (poly, n) = clip_near(&tri);
-                    for i in 1..n.saturating_sub(1) {
-                        tris[i - 1] = [poly[0], poly[i], poly[i + 1]];
-                    }
-                    n.saturating_sub(2)
-                };
-                for t in &tris[..n_tris] {
-                    raster(
-                        &k,
-                        t,
-                        &style,
-                        Target {
-                            w,
-                            h,
-                            zbuf: &mut zbuf,
-                            color: &mut color,
-                            seg: &mut seg,
-                            own: &mut own,
-                        },
-                    );
+            let style = Style {
+                label: item.label,
+                rgb: item.rgb,
+                shade,
+                tex,
+                flat: mesh.color,
+            };
+            let mut tris = [tri; 2];
+            let n_tris = if tri.iter().all(|v| v.p[2] >= NEAR) {
+                1
+            } else {
+                let (poly, n) = clip_near(&tri);
+                for i in 1..n.saturating_sub(1) {
+                    tris[i - 1] = [poly[0], poly[i], poly[i + 1]];
                 }
-            }
-        }
-    }
-    let mut rgb = Rgb8Image::new(w, h);
-    let mut depth = DepthMap::filled(w, h, 0.0);
-    for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            if zbuf[i].is_finite() {
-                depth.set(x, y, zbuf[i]);
-            }
-            let px = if own[i] {
-                let c = color[i];
-                [to_u8(c[0]), to_u8(c[1]), to_u8(c[2])]
-            } else if let Some(bg) = background {
-                bg.pixel(x * bg.width / w, y * bg.height / h)
-            } else {
-                plain
+                n.saturating_sub(2)
             };
-            rgb.set_pixel(x, y, px);
+            for t in &tris[..n_tris] {
+                raster(&k, t, &style, tg);
+            }
         }
     }
-    Frame { rgb, depth, seg }
 }
 
 #[derive(Clone, Copy)]
 struct Vert {
     p: [f32; 3],
     uv: [f32; 2],
-}
-
-struct Target<'a> {
-    w: usize,
-    h: usize,
-    zbuf: &'a mut [f32],
-    color: &'a mut [[f32; 3]],
-    seg: &'a mut [u8],
-    own: &'a mut [bool],
 }
 
 struct Style<'a> {
@@ -218,8 +264,8 @@ fn clip_near(tri: &[Vert; 3]) -> ([Vert; 4], usize) {
 }
 
 /// Rasterises one camera-space triangle (all vertices at z >= NEAR).
-fn raster(k: &st_core::Intrinsics, tri: &[Vert; 3], st: &Style<'_>, tg: Target<'_>) {
-    let (w, h) = (tg.w, tg.h);
+fn raster(k: &st_core::Intrinsics, tri: &[Vert; 3], st: &Style<'_>, tg: &mut Layer) {
+    let (w, h) = (tg.width, tg.height);
     let proj = |p: [f32; 3]| {
         (
             k.fx * p[0] / p[2] + k.cx,
@@ -267,8 +313,9 @@ fn raster(k: &st_core::Intrinsics, tri: &[Vert; 3], st: &Style<'_>, tg: Target<'
             }
             tg.zbuf[i] = z;
             tg.seg[i] = st.label;
-            tg.own[i] = st.rgb;
+            let px = &mut tg.rgb[3 * i..3 * i + 3];
             if !st.rgb {
+                px.copy_from_slice(&tg.background[3 * i..3 * i + 3]);
                 continue;
             }
             let base = match st.tex {
@@ -280,7 +327,9 @@ fn raster(k: &st_core::Intrinsics, tri: &[Vert; 3], st: &Style<'_>, tg: Target<'
                 }
                 None => st.flat,
             };
-            tg.color[i] = [base[0] * st.shade, base[1] * st.shade, base[2] * st.shade];
+            px[0] = to_u8(base[0] * st.shade);
+            px[1] = to_u8(base[1] * st.shade);
+            px[2] = to_u8(base[2] * st.shade);
         }
     }
 }
