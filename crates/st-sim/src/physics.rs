@@ -195,7 +195,7 @@ impl World {
         world.integration_parameters.contact_softness = SpringCoefficients::new(120.0, 10.0);
         world.integration_parameters.static_contact_softness = SpringCoefficients::new(120.0, 10.0);
         // 8 iterations leave a grasped eggplant slipping out of the fingers during the carry in 3
-        // of the 24 episodes (the expert's SR 21/24); 16 hold it (24/24) for about 1 ms more
+        // of the 24 episodes (the expert's SR 21/24); 16 hold it (24/24) for 1-2 ms more
         // physics per control step.
         world.integration_parameters.num_solver_iterations = 16;
         // Contact recycling keeps points stale by up to 5 cm and clustering moves the impulses out of

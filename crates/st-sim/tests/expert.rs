@@ -8,7 +8,7 @@ use st_sim::rollout::{run_expert, run_noisy_expert};
 use st_sim::{AssetSource, Env, EnvConfig, Task};
 
 #[test]
-#[ignore = "slow (96 episodes) and not yet passing: measured SR per task is in BENCHMARKS.md; run with --ignored"]
+#[ignore = "slow (96 episodes): run with --ignored; measured SR per task is in BENCHMARKS.md"]
 fn experts_reach_sr_090_on_every_task() {
     let Some(mut env) = common::env(false) else {
         return;

@@ -21,7 +21,7 @@ fn cached_scenery_renders_the_same_frames() {
                 let cached = env.render_frame().unwrap();
                 let full = env.render_frame_uncached().unwrap();
                 assert!(cached == full, "{} step {t}: frames differ", task.alias());
-                assert!(cached.seg.iter().any(|&l| l == 1), "the robot is drawn");
+                assert!(cached.seg.contains(&1), "the robot is drawn");
             }
             let st = ExpertState::from_privileged(&env.state().unwrap());
             env.step(&expert.act(&st.tcp_target_base)).unwrap();
