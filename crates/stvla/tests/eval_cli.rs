@@ -256,3 +256,38 @@ fn zoe_depth_eval_runs_end_to_end() {
         serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
     assert_eq!(run["depth"], "zoe");
 }
+
+/// With no policy named and no `STVLA_DEFAULT_CHECKPOINT`, `stvla eval` runs the checkpoint
+/// shipped in the repository, from any working directory.
+#[test]
+fn the_shipped_default_checkpoint_runs_when_no_policy_is_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("ev");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_stvla"))
+        .env_remove("STVLA_DEFAULT_CHECKPOINT")
+        .current_dir(tmp.path())
+        .args([
+            "eval",
+            "--tasks",
+            "carrot",
+            "--episodes",
+            "0",
+            "--width",
+            "320",
+            "--height",
+            "240",
+            "--video-width",
+            "0",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(info(&out)["overall"]["n_episodes"], 1);
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    let policy = run["policy"].as_str().unwrap();
+    assert!(policy.ends_with("checkpoints/default"), "{policy}");
+    assert_eq!(run["traces"], "c");
+}
