@@ -473,3 +473,32 @@ pub fn for_each_episode(
     }
     Ok(skipped)
 }
+
+/// Writes every episode of `dataset` into a new episode store at `out`, atomically: into
+/// `OUT.partial` first (removed and redone if a previous run left it), renamed when complete.
+/// Returns the number of episodes.
+pub fn rlds_to_store(dataset: &TfdsDataset, opts: &RldsOptions, out: &Path) -> Result<usize> {
+    let source = if dataset.version.is_empty() {
+        dataset.name.clone()
+    } else {
+        format!("{}/{}", dataset.name, dataset.version)
+    };
+    let tmp = out.with_extension("partial");
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(|e| DataError::io(&tmp, e))?;
+    }
+    let mut store = crate::EpisodeStore::create(&tmp)?;
+    let mut n = 0;
+    let opts = RldsOptions {
+        decode: DecodeImages::None,
+        ..opts.clone()
+    };
+    for_each_episode(dataset, &opts, false, |_, mut e| {
+        e.decode_all()?;
+        store.write_episode(&e.to_episode(&source)?)?;
+        n += 1;
+        Ok(true)
+    })?;
+    std::fs::rename(&tmp, out).map_err(|e| DataError::io(out, e))?;
+    Ok(n)
+}

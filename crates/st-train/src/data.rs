@@ -7,16 +7,17 @@
 //! Episodes are split into training and validation by the seed; the statistics are computed
 //! from the training episodes only.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use st_core::DepthSource;
+use st_data::rlds::rlds_to_store;
 use st_data::samples::{SampleConfig, SampleDepth, SampleIter, SampleTracker, TrainingSample};
 use st_data::stats::{DatasetStats, StatsAccumulator};
 use st_data::targets::build_targets;
-use st_data::EpisodeStore;
+use st_data::{EpisodeStore, RldsOptions, TfdsDataset};
 use st_model::action_tokenizer::{normalize, ActionTokenizer};
 use st_model::cotracker::CoTrackerTracker;
 use st_model::models::cotracker3::CoTrackerConfig;
@@ -308,25 +309,47 @@ fn to_examples(
     Ok(out)
 }
 
-/// Loads the store at `cfg.data`, splits it, computes the training statistics and builds the
-/// examples for `model` with `processor`'s grids and intrinsics, the depth and tracks from
-/// `sources`.
+/// The episode store of `cfg.data`: the folder itself when it is a store; for a TFDS/RLDS
+/// dataset folder (Bridge), a store converted from it once into `run/rlds_store` (Bridge has no
+/// depth: train it with `--depth zoe`).
+pub fn store_dir(cfg: &TrainConfig, run: &Path) -> Result<PathBuf> {
+    if cfg.data.join("index.json").exists() {
+        return Ok(cfg.data.clone());
+    }
+    let converted = run.join("rlds_store");
+    if converted.join("index.json").exists() {
+        return Ok(converted);
+    }
+    let Ok(ds) = TfdsDataset::open(&cfg.data, "train") else {
+        return Err(TrainError::Data(format!(
+            "{}: neither an episode store (no index.json) nor an RLDS dataset folder; record \
+             a store with `stvla sim record`, or point --data at a Bridge RLDS folder \
+             (bridge_dataset/1.0.0)",
+            cfg.data.display()
+        )));
+    };
+    eprintln!(
+        "converting the RLDS dataset {} into the episode store {}",
+        cfg.data.display(),
+        converted.display()
+    );
+    let n = rlds_to_store(&ds, &RldsOptions::default(), &converted)?;
+    eprintln!("{n} episodes converted");
+    Ok(converted)
+}
+
+/// Loads the episode store at `store` (see [`store_dir`]), splits it, computes the training
+/// statistics and builds the examples for `model` with `processor`'s grids and intrinsics, the
+/// depth and tracks from `sources`.
 pub fn load_dataset(
     cfg: &TrainConfig,
+    store: &Path,
     model: &SpatialVlaConfig,
     processor: &ProcessorConfig,
     text: &TextEncoder,
     sources: &SampleSources,
 ) -> Result<Dataset> {
-    if !cfg.data.join("index.json").exists() {
-        return Err(TrainError::Data(format!(
-            "{}: not an episode store (no index.json); record one with `stvla sim record` or \
-             convert RLDS with `stvla data export` (SpatialVLA also needs a depth map per frame, \
-             which Bridge RLDS does not carry)",
-            cfg.data.display()
-        )));
-    }
-    let store = EpisodeStore::open(&cfg.data)?;
+    let store = EpisodeStore::open(store)?;
     let (train_episodes, val_episodes) =
         split_episodes(store.len(), cfg.episodes, cfg.val_episodes, cfg.seed)?;
     let train_s = samples_of(&store, &train_episodes, cfg, sources)?;
@@ -334,7 +357,7 @@ pub fn load_dataset(
     if train_s.is_empty() {
         return Err(TrainError::Data(format!(
             "{}: the training episodes {train_episodes:?} give no samples (too short?)",
-            cfg.data.display()
+            store.root().display()
         )));
     }
     let mut acc = StatsAccumulator::new();

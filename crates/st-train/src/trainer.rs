@@ -34,7 +34,7 @@ use st_model::processor::ProcessorConfig;
 use st_model::Checkpoint;
 
 use crate::config::{TrainConfig, TrainMode};
-use crate::data::{load_dataset, Dataset, SampleSources, TextEncoder};
+use crate::data::{load_dataset, store_dir, Dataset, SampleSources, TextEncoder};
 use crate::error::{Result, TrainError};
 use crate::loss::{batch_loss, example_loss, prediction_quality, SlotTables};
 use crate::model::TrainModel;
@@ -272,7 +272,8 @@ impl Trainer {
         })?;
         let text = text_encoder(&ckpt)?;
         let sources = SampleSources::from_config(&cfg, &ckpt, &base)?;
-        let data = load_dataset(&cfg, &ckpt.config, &processor, &text, &sources)?;
+        let store = store_dir(&cfg, run)?;
+        let data = load_dataset(&cfg, &store, &ckpt.config, &processor, &text, &sources)?;
         let lora = (cfg.mode == TrainMode::Lora).then(|| cfg.lora_config());
         let model = TrainModel::from_checkpoint(&ckpt, cfg.mode, lora)?;
         let opt = AdamW::new(
@@ -311,10 +312,14 @@ impl Trainer {
         }
         cfg.validate()?;
         std::fs::create_dir_all(run).map_err(io_err(run))?;
-        let stale = run.join("base");
-        if cfg.base.is_none() && stale.exists() {
-            // Left by a start that failed before config.json; its seed may differ.
-            std::fs::remove_dir_all(&stale).map_err(io_err(&stale))?;
+        // Left by a start that failed before config.json: its seed or source may differ.
+        for (stale, remove) in [
+            (run.join("base"), cfg.base.is_none()),
+            (run.join("rlds_store"), true),
+        ] {
+            if remove && stale.exists() {
+                std::fs::remove_dir_all(&stale).map_err(io_err(&stale))?;
+            }
         }
         let t = Self::build(cfg, run)?;
         // Written once the data and model are ready, so a failed start leaves no half run.

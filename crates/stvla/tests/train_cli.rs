@@ -242,8 +242,9 @@ fn bad_train_arguments_are_named() {
     );
 }
 
-/// Bridge RLDS has no depth: exported episodes train only with `--depth zoe`, which estimates
-/// each frame's depth with the base checkpoint's ZoeDepth before the traces are drawn.
+/// Bridge RLDS has no depth: its episodes (the dataset folder itself, converted into the run's
+/// episode store, or a store made by `stvla data export`) train only with `--depth zoe`, which
+/// estimates each frame's depth with the base checkpoint's ZoeDepth before the traces are drawn.
 #[test]
 fn rlds_episodes_train_with_zoedepth_depth() {
     let Some(src) = st_core::shared::shared_data("bridge_rlds_debug/bridge_dataset/1.0.0") else {
@@ -266,8 +267,6 @@ fn rlds_episodes_train_with_zoedepth_depth() {
             "train",
             "--preset",
             "tiny-zoe",
-            "--data",
-            p(&store),
             "--traces",
             "c",
             "--buffer",
@@ -285,14 +284,20 @@ fn rlds_episodes_train_with_zoedepth_depth() {
         args.extend_from_slice(extra);
         stvla(&args)
     };
-    let (ok, _, err) = train(&tmp.path().join("no_depth"), &[]);
+    let (ok, _, err) = train(&tmp.path().join("no_depth"), &["--data", p(&store)]);
     assert!(
         !ok && err.contains("has no depth") && err.contains("--depth zoe"),
         "{err}"
     );
     let run = tmp.path().join("zoe");
-    let (ok, _, err) = train(&run, &["--depth", "zoe"]);
+    let (ok, _, err) = train(&run, &["--data", p(&store), "--depth", "zoe"]);
     assert!(ok, "{err}");
+    // The RLDS folder itself: converted once into the run's store.
+    let direct = tmp.path().join("direct");
+    let (ok, _, err) = train(&direct, &["--data", p(&src), "--depth", "zoe"]);
+    assert!(ok && err.contains("converting the RLDS dataset"), "{err}");
+    let converted = st_data::EpisodeStore::open(direct.join("rlds_store")).unwrap();
+    assert!(converted.len() >= 3);
     let cfg: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
     assert_eq!(cfg["depth"], "zoe");

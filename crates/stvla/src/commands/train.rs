@@ -54,8 +54,8 @@ struct RunArgs {
     /// Seed of the preset's random weights.
     #[arg(long, default_value_t = 0)]
     init_seed: u64,
-    /// Episode store to train on (`stvla sim record`, or RLDS converted by `stvla data export`;
-    /// every frame needs depth).
+    /// Episode store (`stvla sim record`, `stvla data export`) or a Bridge RLDS dataset folder
+    /// (converted once into RUN/rlds_store; it has no depth, so add --depth zoe).
     #[arg(long)]
     data: Option<PathBuf>,
     /// Training episodes drawn from the store by --seed (default: all not held out).
