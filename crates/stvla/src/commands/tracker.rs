@@ -1,7 +1,7 @@
 //! The point-tracker options shared by `trace`, `track` and the ST-VLA policy (`serve`,
 //! `sim run`, `eval`, `demo`): Lucas–Kanade, or CoTracker3 offline from converted weights.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use st_model::cotracker::CoTrackerTracker;
@@ -89,34 +89,35 @@ impl TrackerArgs {
         }
     }
 
+    /// The CoTracker3 weights and model resolution `(H, W)` when `--tracker cotracker3`; `None`
+    /// for Lucas–Kanade. Weights are required with CoTracker3 and refused without it.
+    pub fn cotracker_weights(&self) -> Result<Option<(&Path, (usize, usize))>> {
+        match (self.tracker, &self.tracker_weights) {
+            (TrackerKind::Lk, None) => Ok(None),
+            (TrackerKind::Lk, Some(w)) => bail!(
+                "--tracker-weights {} is only used with --tracker cotracker3",
+                w.display()
+            ),
+            (TrackerKind::Cotracker3, None) => bail!(
+                "--tracker cotracker3 needs --tracker-weights FILE (safetensors; convert the \
+                 upstream .pth with `stvla model convert-cotracker IN.pth OUT.safetensors`)"
+            ),
+            (TrackerKind::Cotracker3, Some(w)) => Ok(Some((w.as_path(), self.tracker_resolution))),
+        }
+    }
+
     /// The CoTracker3 tracker when `--tracker cotracker3`, loaded from `--tracker-weights`;
     /// `None` for Lucas–Kanade.
     pub fn cotracker(&self) -> Result<Option<CoTrackerTracker>> {
-        match self.tracker {
-            TrackerKind::Lk => {
-                if let Some(w) = &self.tracker_weights {
-                    bail!(
-                        "--tracker-weights {} is only used with --tracker cotracker3",
-                        w.display()
-                    );
-                }
-                Ok(None)
-            }
-            TrackerKind::Cotracker3 => {
-                let Some(w) = &self.tracker_weights else {
-                    bail!(
-                        "--tracker cotracker3 needs --tracker-weights FILE (safetensors; convert \
-                         the upstream .pth with `stvla model convert-cotracker IN.pth OUT.safetensors`)"
-                    );
-                };
-                let cfg = CoTrackerConfig {
-                    model_resolution: self.tracker_resolution,
-                    ..CoTrackerConfig::offline()
-                };
-                let t = CoTrackerTracker::load(w, &cfg)
-                    .with_context(|| format!("loading CoTracker3 weights {}", w.display()))?;
-                Ok(Some(t))
-            }
-        }
+        let Some((w, resolution)) = self.cotracker_weights()? else {
+            return Ok(None);
+        };
+        let cfg = CoTrackerConfig {
+            model_resolution: resolution,
+            ..CoTrackerConfig::offline()
+        };
+        let t = CoTrackerTracker::load(w, &cfg)
+            .with_context(|| format!("loading CoTracker3 weights {}", w.display()))?;
+        Ok(Some(t))
     }
 }

@@ -182,27 +182,13 @@ impl RunArgs {
             s => bail!("--loss `{s}`: expected ce or mse"),
         };
         let traces: Traces = self.traces.parse()?;
-        let cotracker = match self.tracker.tracker {
-            super::tracker::TrackerKind::Lk => {
-                if let Some(w) = &self.tracker.tracker_weights {
-                    bail!(
-                        "--tracker-weights {} is only used with --tracker cotracker3",
-                        w.display()
-                    );
-                }
-                None
-            }
-            super::tracker::TrackerKind::Cotracker3 => {
-                let Some(w) = &self.tracker.tracker_weights else {
-                    bail!("--tracker cotracker3 needs --tracker-weights FILE (safetensors)");
-                };
-                let (h, w_px) = self.tracker.tracker_resolution;
-                Some(CoTrackerSettings {
-                    weights: w.clone(),
-                    resolution: [h, w_px],
-                })
-            }
-        };
+        let cotracker = self
+            .tracker
+            .cotracker_weights()?
+            .map(|(w, (h, w_px))| CoTrackerSettings {
+                weights: w.to_path_buf(),
+                resolution: [h, w_px],
+            });
         Ok(TrainConfig {
             base: self.base.clone(),
             preset: self.preset.clone(),
