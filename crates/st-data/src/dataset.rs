@@ -99,6 +99,17 @@ pub fn parse_shard_name(file: &str) -> Option<(String, String, usize, usize)> {
 }
 
 impl TfdsDataset {
+    /// `name/version` (`bridge_dataset/1.0.0`), or the name alone when the version is unknown:
+    /// the source recorded with exported episodes and the default statistics key.
+    #[must_use]
+    pub fn source_name(&self) -> String {
+        if self.version.is_empty() {
+            self.name.clone()
+        } else {
+            format!("{}/{}", self.name, self.version)
+        }
+    }
+
     /// Opens a dataset (see the module doc for what `path` may be) and lists the shards of
     /// `split`.
     pub fn open(path: impl AsRef<Path>, split: &str) -> Result<Self> {

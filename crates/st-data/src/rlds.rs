@@ -474,31 +474,62 @@ pub fn for_each_episode(
     Ok(skipped)
 }
 
+/// Writes the episodes of `dataset` whose position passes `keep` into `store`, at most `limit`
+/// of them, decoding frames only of the kept ones. With `skip_corrupt`, a bad record or an
+/// episode whose frames fail to decode is passed to `on_skip` and passed over. Returns the
+/// episodes written and the records skipped by the reader.
+pub fn write_episodes(
+    dataset: &TfdsDataset,
+    opts: &RldsOptions,
+    skip_corrupt: bool,
+    store: &mut crate::EpisodeStore,
+    keep: impl Fn(usize) -> bool,
+    limit: usize,
+    mut on_skip: impl FnMut(&DataError),
+) -> Result<(usize, u64)> {
+    let source = dataset.source_name();
+    let opts = RldsOptions {
+        decode: DecodeImages::None,
+        ..opts.clone()
+    };
+    let mut written = 0usize;
+    let skipped = for_each_episode(dataset, &opts, skip_corrupt, |i, mut e| {
+        if written >= limit {
+            return Ok(false);
+        }
+        if keep(i) {
+            match e.decode_all() {
+                Ok(()) => {
+                    store.write_episode(&e.to_episode(&source)?)?;
+                    written += 1;
+                }
+                Err(err) if skip_corrupt => on_skip(&err),
+                Err(err) => return Err(err),
+            }
+        }
+        Ok(true)
+    })?;
+    Ok((written, skipped))
+}
+
 /// Writes every episode of `dataset` into a new episode store at `out`, atomically: into
 /// `OUT.partial` first (removed and redone if a previous run left it), renamed when complete.
 /// Returns the number of episodes.
 pub fn rlds_to_store(dataset: &TfdsDataset, opts: &RldsOptions, out: &Path) -> Result<usize> {
-    let source = if dataset.version.is_empty() {
-        dataset.name.clone()
-    } else {
-        format!("{}/{}", dataset.name, dataset.version)
-    };
     let tmp = out.with_extension("partial");
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(|e| DataError::io(&tmp, e))?;
     }
     let mut store = crate::EpisodeStore::create(&tmp)?;
-    let mut n = 0;
-    let opts = RldsOptions {
-        decode: DecodeImages::None,
-        ..opts.clone()
-    };
-    for_each_episode(dataset, &opts, false, |_, mut e| {
-        e.decode_all()?;
-        store.write_episode(&e.to_episode(&source)?)?;
-        n += 1;
-        Ok(true)
-    })?;
+    let (n, _) = write_episodes(
+        dataset,
+        opts,
+        false,
+        &mut store,
+        |_| true,
+        usize::MAX,
+        |_| {},
+    )?;
     std::fs::rename(&tmp, out).map_err(|e| DataError::io(out, e))?;
     Ok(n)
 }

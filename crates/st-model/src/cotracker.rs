@@ -83,6 +83,15 @@ impl CoTrackerTracker {
         Ok(Self::new(CoTracker3::load(weights, cfg, &Device::Cpu)?))
     }
 
+    /// Loads converted offline-model weights for videos resized to `resolution` (H, W).
+    pub fn load_offline(weights: &Path, resolution: (usize, usize)) -> Result<Self> {
+        let cfg = CoTrackerConfig {
+            model_resolution: resolution,
+            ..CoTrackerConfig::offline()
+        };
+        Self::load(weights, &cfg)
+    }
+
     /// Sets the number of refinements (upstream predictor: 6).
     #[must_use]
     pub fn with_iters(mut self, iters: usize) -> Self {

@@ -20,7 +20,6 @@ use st_data::targets::build_targets;
 use st_data::{EpisodeStore, RldsOptions, TfdsDataset};
 use st_model::action_tokenizer::{normalize, ActionTokenizer};
 use st_model::cotracker::CoTrackerTracker;
-use st_model::models::cotracker3::CoTrackerConfig;
 use st_model::processor::{ActionStats, ProcessorConfig};
 use st_model::prompt::{prompt_ids, InputMode};
 use st_model::{Checkpoint, LoadOptions, SpatialVlaConfig, ZoeDepthEstimator};
@@ -150,11 +149,8 @@ impl SampleSources {
         let tracker = match &cfg.cotracker {
             None => None,
             Some(c) => {
-                let tcfg = CoTrackerConfig {
-                    model_resolution: (c.resolution[0], c.resolution[1]),
-                    ..CoTrackerConfig::offline()
-                };
-                let t = CoTrackerTracker::load(&c.weights, &tcfg)?;
+                let t =
+                    CoTrackerTracker::load_offline(&c.weights, (c.resolution[0], c.resolution[1]))?;
                 let id = format!(
                     "cotracker3 {} at {}x{}",
                     c.weights.display(),

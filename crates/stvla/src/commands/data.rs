@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
 use serde::Serialize;
-use st_data::rlds::{for_each_episode, DecodeImages, RldsOptions};
+use st_data::rlds::{for_each_episode, write_episodes, DecodeImages, RldsOptions};
 use st_data::stats::{write_statistics, StatsAccumulator};
 use st_data::store::{sample_indices, EpisodeStore};
 use st_data::targets::{build_targets, TargetConfig};
@@ -304,14 +304,7 @@ fn stats(src: &SourceArgs, targets: &TargetArgs, out: &Path, name: Option<&str>)
     let key = match name {
         Some(n) => n.to_string(),
         None if is_store(&src.path) => "episode_store".to_string(),
-        None => {
-            let ds = TfdsDataset::open(&src.path, &src.split)?;
-            if ds.version.is_empty() {
-                ds.name
-            } else {
-                format!("{}/{}", ds.name, ds.version)
-            }
-        }
+        None => TfdsDataset::open(&src.path, &src.split)?.source_name(),
     };
     write_statistics(out, &key, &stats)?;
     println!(
@@ -327,41 +320,25 @@ fn stats(src: &SourceArgs, targets: &TargetArgs, out: &Path, name: Option<&str>)
 /// Streams episodes of the source whose position passes `keep` into a new store.
 fn export(src: &SourceArgs, out: &Path, keep: impl Fn(usize) -> bool, limit: usize) -> Result<()> {
     let mut store = EpisodeStore::create(out)?;
-    let mut written = 0usize;
-    let skipped = if is_store(&src.path) {
+    let (written, skipped) = if is_store(&src.path) {
         let from = EpisodeStore::open(&src.path)?;
+        let mut n = 0usize;
         for i in (0..from.len()).filter(|&i| keep(i)).take(limit) {
             store.write_episode(&from.read_episode(i)?)?;
-            written += 1;
+            n += 1;
         }
-        0
+        (n, 0)
     } else {
         let ds = TfdsDataset::open(&src.path, &src.split)?;
-        let source = if ds.version.is_empty() {
-            ds.name.clone()
-        } else {
-            format!("{}/{}", ds.name, ds.version)
-        };
-        // Decode frames only of the episodes kept.
-        let opts = rlds_options(src, DecodeImages::None);
-        for_each_episode(&ds, &opts, src.skip_corrupt, |i, mut e| {
-            if written >= limit {
-                return Ok(false);
-            }
-            if keep(i) {
-                match e.decode_all() {
-                    Ok(()) => {
-                        store.write_episode(&e.to_episode(&source)?)?;
-                        written += 1;
-                    }
-                    Err(err) if src.skip_corrupt => {
-                        eprintln!("stvla: skipping {err}");
-                    }
-                    Err(err) => return Err(err),
-                }
-            }
-            Ok(true)
-        })?
+        write_episodes(
+            &ds,
+            &rlds_options(src, DecodeImages::None),
+            src.skip_corrupt,
+            &mut store,
+            keep,
+            limit,
+            |err| eprintln!("stvla: skipping {err}"),
+        )?
     };
     println!(
         "{}: wrote {written} episodes ({skipped} skipped records)",

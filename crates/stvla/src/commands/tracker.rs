@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use st_model::cotracker::CoTrackerTracker;
-use st_model::models::cotracker3::CoTrackerConfig;
 
 /// Which point tracker.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -112,11 +111,7 @@ impl TrackerArgs {
         let Some((w, resolution)) = self.cotracker_weights()? else {
             return Ok(None);
         };
-        let cfg = CoTrackerConfig {
-            model_resolution: resolution,
-            ..CoTrackerConfig::offline()
-        };
-        let t = CoTrackerTracker::load(w, &cfg)
+        let t = CoTrackerTracker::load_offline(w, resolution)
             .with_context(|| format!("loading CoTracker3 weights {}", w.display()))?;
         Ok(Some(t))
     }
