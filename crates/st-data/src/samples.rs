@@ -12,16 +12,23 @@
 //! SpatialVLA trains on Bridge, whose RLDS carries no depth); the tracker is Lucas–Kanade, or a
 //! [`SampleTracker`] (CoTracker3). Both are part of the cache key.
 //!
+//! With [`SampleConfig::overlay`] (the TraceVLA-style baseline) the depth stays untouched and
+//! the traces are drawn into a copy of the frame instead ([`TrainingSample::traced_rgb`]), as
+//! the policy does at inference.
+//!
 //! Traced depth maps are cached on disk when [`SampleConfig::cache_dir`] is set, below
 //! `CACHE/traces-KEY/EPISODE_DIR/NNNN.depth`, where `KEY` is a hash of every trace and tracker
 //! setting (`settings.txt` in that folder spells them out); a cached map is read back
-//! bit-identical (raw little-endian `f32` after a 16-byte header).
+//! bit-identical (raw little-endian `f32` after a 16-byte header); with `overlay`, beside them
+//! `NNNN.rgb` holds the traced frame (raw RGB after a 16-byte header).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use st_core::{DepthEstimator, DepthMap, Rgb8Image, Step};
-use st_traces::{LkConfig, PointTracker, SpatialTraces, SpatialTracesConfig};
+use st_traces::{
+    draw_traces_rgb, LkConfig, PointTracker, RgbRenderConfig, SpatialTraces, SpatialTracesConfig,
+};
 
 use crate::error::{DataError, Result};
 use crate::store::EpisodeStore;
@@ -44,6 +51,8 @@ pub struct SampleConfig {
     pub depth: Option<SampleDepth>,
     /// A tracker other than Lucas–Kanade (`lk` is then unused).
     pub tracker: Option<SampleTracker>,
+    /// TraceVLA-style: draw the traces into a copy of the frame and keep the depth untouched.
+    pub overlay: bool,
 }
 
 /// A depth estimator for the samples, with the identity that goes into the cache key.
@@ -89,6 +98,7 @@ impl Default for SampleConfig {
             cache_dir: None,
             depth: None,
             tracker: None,
+            overlay: false,
         }
     }
 }
@@ -111,6 +121,10 @@ impl SampleConfig {
         };
         if let Some(d) = &self.depth {
             text.push_str(&format!("depth {}\n", d.id));
+        }
+        if self.overlay {
+            let rgb = RgbRenderConfig::default();
+            text.push_str(&format!("overlay {rgb:?}\n"));
         }
         text
     }
@@ -157,6 +171,9 @@ pub struct TrainingSample {
     pub traced_depth: DepthMap,
     /// Number of traces drawn.
     pub num_traces: usize,
+    /// The frame with the traces drawn in ([`SampleConfig::overlay`]); `traced_depth` is then
+    /// the untouched depth.
+    pub traced_rgb: Option<Rgb8Image>,
     /// The action chunk (`chunk` targets from this step on, padded at the end).
     pub actions: Vec<[f32; 7]>,
     /// `true` where `actions[k]` is padding.
@@ -216,33 +233,61 @@ impl<'a> SampleIter<'a> {
         let targets = build_targets(&ep.actions(), &ep.states(), &self.cfg.targets)?;
         let cache = self.cache_folder(index)?;
         let needed = targets.frames.last().map_or(0, |&l| l + 1);
-        let paths: Option<Vec<PathBuf>> = cache.as_ref().map(|c| {
+        let overlay = self.cfg.overlay;
+        let paths: Option<Vec<(PathBuf, PathBuf)>> = cache.as_ref().map(|c| {
             (0..needed)
-                .map(|t| c.join(format!("{t:04}.depth")))
+                .map(|t| {
+                    (
+                        c.join(format!("{t:04}.depth")),
+                        c.join(format!("{t:04}.rgb")),
+                    )
+                })
                 .collect()
         });
-        let mut traced: Vec<Option<(DepthMap, usize)>> = vec![None; ep.len()];
-        if let Some(ps) = paths.as_ref().filter(|ps| ps.iter().all(|p| p.exists())) {
-            for (t, p) in ps.iter().enumerate() {
-                traced[t] = Some(read_depth_raw(p)?);
+        let cached = |(d, r): &(PathBuf, PathBuf)| d.exists() && (!overlay || r.exists());
+        let mut traced: Vec<Option<Traced>> = vec![None; ep.len()];
+        if let Some(ps) = paths.as_ref().filter(|ps| ps.iter().all(cached)) {
+            for (t, (d, r)) in ps.iter().enumerate() {
+                let (depth, num_traces) = read_depth_raw(d)?;
+                let rgb = if overlay {
+                    Some(read_rgb_raw(r)?)
+                } else {
+                    None
+                };
+                traced[t] = Some((depth, num_traces, rgb));
             }
         } else {
             let mut pipeline = self.cfg.pipeline()?;
             for (t, step) in ep.steps.iter().enumerate().take(needed) {
                 let depth = self.cfg.frame_depth(step, t, &dir)?;
+                let raw = overlay.then(|| depth.clone());
+                let at =
+                    |e: String| DataError::Invalid(format!("{}: step {t}: {e}", dir.display()));
                 let out = pipeline
                     .step(step.rgb.clone(), depth)
-                    .map_err(|e| DataError::Invalid(format!("{}: step {t}: {e}", dir.display())))?;
+                    .map_err(|e| at(e.to_string()))?;
+                let (depth, rgb) = match raw {
+                    Some(raw) => {
+                        let rgb =
+                            draw_traces_rgb(&step.rgb, &out.traces, &RgbRenderConfig::default())
+                                .map_err(|e| at(e.to_string()))?;
+                        (raw, Some(rgb))
+                    }
+                    None => (out.traced_depth, None),
+                };
                 if let Some(ps) = &paths {
-                    write_depth_raw(&ps[t], &out.traced_depth, out.traces.len())?;
+                    write_depth_raw(&ps[t].0, &depth, out.traces.len())?;
+                    if let Some(rgb) = &rgb {
+                        write_rgb_raw(&ps[t].1, rgb)?;
+                    }
                 }
-                traced[t] = Some((out.traced_depth, out.traces.len()));
+                traced[t] = Some((depth, out.traces.len(), rgb));
             }
         }
         let n = targets.actions.len();
         let mut samples = Vec::with_capacity(n);
         for (i, &frame) in targets.frames.iter().enumerate() {
-            let Some((depth, num_traces)) = traced[frame].take() else {
+            let Some((depth, num_traces, traced_rgb)) = traced[frame].take() else {
                 return Err(DataError::Invalid(format!(
                     "{}: no traced depth for step {frame}",
                     dir.display()
@@ -262,6 +307,7 @@ impl<'a> SampleIter<'a> {
                 rgb: ep.steps[frame].rgb.clone(),
                 traced_depth: depth,
                 num_traces,
+                traced_rgb,
                 actions,
                 action_pad,
             });
@@ -287,14 +333,65 @@ impl Iterator for SampleIter<'_> {
     }
 }
 
+/// A frame's traced depth, number of traces and (with `overlay`) traced RGB.
+type Traced = (DepthMap, usize, Option<Rgb8Image>);
+
+fn header(magic: &[u8; 4], w: usize, h: usize, n: usize) -> Vec<u8> {
+    let mut bytes = Vec::with_capacity(16 + w * h * 4);
+    bytes.extend_from_slice(magic);
+    for v in [w, h, n] {
+        bytes.extend_from_slice(&u32::try_from(v).unwrap_or(u32::MAX).to_le_bytes());
+    }
+    bytes
+}
+
+/// Reads the header of a raw cache file: (width, height, count) and the payload.
+fn read_header<'a>(
+    path: &Path,
+    bytes: &'a [u8],
+    magic: &[u8; 4],
+) -> Result<([usize; 3], &'a [u8])> {
+    if bytes.len() < 16 || &bytes[..4] != magic {
+        return Err(DataError::Dataset {
+            path: path.to_path_buf(),
+            message: format!(
+                "not a cached sample file: missing {} header",
+                String::from_utf8_lossy(magic)
+            ),
+        });
+    }
+    let at = |i: usize| {
+        u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]) as usize
+    };
+    Ok(([at(4), at(8), at(12)], &bytes[16..]))
+}
+
+/// Writes a traced RGB frame as raw data (`STR1`, `u32` width, height, 0, then the bytes),
+/// atomically.
+pub fn write_rgb_raw(path: &Path, img: &Rgb8Image) -> Result<()> {
+    let mut bytes = header(b"STR1", img.width, img.height, 0);
+    bytes.extend_from_slice(&img.data);
+    st_core::io::write_atomic(path, &bytes)?;
+    Ok(())
+}
+
+/// Reads a traced RGB frame written by [`write_rgb_raw`].
+pub fn read_rgb_raw(path: &Path) -> Result<Rgb8Image> {
+    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    let ([w, h, _], data) = read_header(path, &bytes, b"STR1")?;
+    if data.len() != w * h * 3 {
+        return Err(DataError::Dataset {
+            path: path.to_path_buf(),
+            message: format!("{w}x{h} RGB expected, file has {} bytes", bytes.len()),
+        });
+    }
+    Ok(Rgb8Image::from_raw(w, h, data.to_vec())?)
+}
+
 /// Writes a traced depth map as raw little-endian data (`STD1`, `u32` width, height, number of
 /// traces, then `f32` depths), atomically.
 pub fn write_depth_raw(path: &Path, d: &DepthMap, num_traces: usize) -> Result<()> {
-    let mut bytes = Vec::with_capacity(16 + d.data.len() * 4);
-    bytes.extend_from_slice(b"STD1");
-    bytes.extend_from_slice(&u32::try_from(d.width).unwrap_or(u32::MAX).to_le_bytes());
-    bytes.extend_from_slice(&u32::try_from(d.height).unwrap_or(u32::MAX).to_le_bytes());
-    bytes.extend_from_slice(&u32::try_from(num_traces).unwrap_or(u32::MAX).to_le_bytes());
+    let mut bytes = header(b"STD1", d.width, d.height, num_traces);
     for v in &d.data {
         bytes.extend_from_slice(&v.to_le_bytes());
     }
@@ -305,23 +402,17 @@ pub fn write_depth_raw(path: &Path, d: &DepthMap, num_traces: usize) -> Result<(
 /// Reads a traced depth map and its number of traces written by [`write_depth_raw`].
 pub fn read_depth_raw(path: &Path) -> Result<(DepthMap, usize)> {
     let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
-    let bad = |m: &str| DataError::Dataset {
-        path: path.to_path_buf(),
-        message: format!("not a cached depth map: {m}"),
-    };
-    if bytes.len() < 16 || &bytes[..4] != b"STD1" {
-        return Err(bad("missing STD1 header"));
+    let ([w, h, n], payload) = read_header(path, &bytes, b"STD1")?;
+    if payload.len() != w * h * 4 {
+        return Err(DataError::Dataset {
+            path: path.to_path_buf(),
+            message: format!(
+                "not a cached depth map: {w}x{h} f32 values expected, file has {} bytes",
+                bytes.len()
+            ),
+        });
     }
-    let w = u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]) as usize;
-    let h = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize;
-    let n = u32::from_le_bytes([bytes[12], bytes[13], bytes[14], bytes[15]]) as usize;
-    if bytes.len() != 16 + w * h * 4 {
-        return Err(bad(&format!(
-            "{w}x{h} f32 values expected, file has {} bytes",
-            bytes.len()
-        )));
-    }
-    let data = bytes[16..]
+    let data = payload
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
         .collect();

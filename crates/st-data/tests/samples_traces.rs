@@ -126,3 +126,63 @@ fn episode_without_depth_is_named() {
         "{e}"
     );
 }
+
+/// The TraceVLA-style samples: the frame with the traces drawn as the policy draws them, the
+/// depth untouched, and both read back from the cache bit-identical.
+#[test]
+fn overlay_samples_draw_the_traces_into_the_frame_and_keep_the_depth() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = demo_store(&dir.path().join("store"), 14);
+    let cfg = SampleConfig {
+        traces: st_traces::SpatialTracesConfig {
+            buffer: 7,
+            ..Default::default()
+        },
+        cache_dir: Some(dir.path().join("cache")),
+        overlay: true,
+        ..SampleConfig::default()
+    };
+    assert_ne!(
+        cfg.cache_key(),
+        SampleConfig {
+            overlay: false,
+            ..cfg.clone()
+        }
+        .cache_key()
+    );
+    let samples = collect(&store, &cfg);
+    let ep = store.read_episode(0).unwrap();
+    let mut p = SpatialTraces::new(cfg.traces.clone(), cfg.lk).unwrap();
+    let direct: Vec<_> = ep.steps[..13]
+        .iter()
+        .map(|s| p.step(s.rgb.clone(), s.depth.clone().unwrap()).unwrap())
+        .collect();
+    let mut drawn = 0;
+    for s in &samples {
+        let frame = &ep.steps[s.step];
+        assert_eq!(
+            &s.traced_depth,
+            frame.depth.as_ref().unwrap(),
+            "step {}",
+            s.step
+        );
+        let want = st_traces::draw_traces_rgb(
+            &frame.rgb,
+            &direct[s.step].traces,
+            &st_traces::RgbRenderConfig::default(),
+        )
+        .unwrap();
+        assert_eq!(s.traced_rgb.as_ref(), Some(&want), "step {}", s.step);
+        if s.num_traces > 0 {
+            assert_ne!(want, frame.rgb);
+            drawn += 1;
+        }
+    }
+    assert!(drawn > 0, "no step had a trace");
+    // Read back from the cache.
+    let again = collect(&store, &cfg);
+    for (a, b) in samples.iter().zip(&again) {
+        assert_eq!(a.traced_rgb, b.traced_rgb);
+        assert_eq!(a.traced_depth, b.traced_depth);
+    }
+}

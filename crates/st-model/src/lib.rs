@@ -14,6 +14,7 @@
 
 pub mod act;
 pub mod action_tokenizer;
+pub mod bins;
 pub mod byte_tokenizer;
 pub mod checkpoint;
 pub mod config;

@@ -31,6 +31,9 @@ impl InputMode {
     }
 }
 
+/// The separator between the two images of a TraceVLA-style prompt: Gemma's `"\n"`.
+pub const TRACEVLA_SEPARATOR: u32 = 108;
+
 /// The prompt ids for `text_ids` (the tokenised lower-cased instruction followed by `"\n"`).
 #[must_use]
 pub fn prompt_ids(

@@ -109,7 +109,7 @@ impl Default for StVlaConfig {
             tracker: None,
             unnorm_key: None,
             ensemble: true,
-            separator: 108,
+            separator: st_model::prompt::TRACEVLA_SEPARATOR,
         }
     }
 }

@@ -52,6 +52,10 @@ pub enum Traces {
     B,
     /// Variant C (the nearest object's depth), the paper's choice.
     C,
+    /// The TraceVLA-style baseline: the raw depth, and a second image with the traces drawn on
+    /// the frame.
+    #[serde(rename = "tracevla")]
+    TraceVla,
 }
 
 impl std::str::FromStr for Traces {
@@ -62,8 +66,9 @@ impl std::str::FromStr for Traces {
             "a" => Ok(Self::A),
             "b" => Ok(Self::B),
             "c" => Ok(Self::C),
+            "tracevla" => Ok(Self::TraceVla),
             other => Err(TrainError::Config(format!(
-                "traces `{other}`: expected none, a, b or c"
+                "traces `{other}`: expected none, a, b, c or tracevla"
             ))),
         }
     }
@@ -157,6 +162,11 @@ pub struct TrainConfig {
     /// CoTracker3 instead of Lucas–Kanade for the traces.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cotracker: Option<CoTrackerSettings>,
+    /// Fit the preset's action grids to the training targets (SpatialVLA's equal-probability
+    /// Gaussian bins, written into `RUN/base/processor_config.json`) instead of keeping its
+    /// uniform placeholders. Only with `preset`: a trained base's tokens mean its own grids.
+    #[serde(default)]
+    pub fit_grids: bool,
 }
 
 /// CoTracker3 as the trace model of a run.
@@ -200,6 +210,7 @@ impl Default for TrainConfig {
             trace_cache: None,
             depth: DepthSource::Observation,
             cotracker: None,
+            fit_grids: false,
         }
     }
 }
@@ -210,6 +221,13 @@ impl TrainConfig {
         let bad = |m: String| Err(TrainError::Config(m));
         if self.base.is_some() == self.preset.is_some() {
             return bad("give exactly one of `base` (a checkpoint dir) and `preset`".into());
+        }
+        if self.fit_grids && self.base.is_some() {
+            return bad(
+                "fit_grids needs `preset`: refitting a trained base's grids would change what its \
+                 action tokens mean"
+                    .into(),
+            );
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return bad(format!("lr must be a positive number, got {}", self.lr));

@@ -19,9 +19,10 @@ use st_data::stats::{DatasetStats, StatsAccumulator};
 use st_data::targets::build_targets;
 use st_data::{EpisodeStore, RldsOptions, TfdsDataset};
 use st_model::action_tokenizer::{normalize, ActionTokenizer};
+use st_model::bins::fit_bin_policy;
 use st_model::cotracker::CoTrackerTracker;
-use st_model::processor::{ActionStats, ProcessorConfig};
-use st_model::prompt::{prompt_ids, InputMode};
+use st_model::processor::{ActionStats, BinPolicy, ProcessorConfig};
+use st_model::prompt::{prompt_ids, InputMode, TRACEVLA_SEPARATOR};
 use st_model::{Checkpoint, LoadOptions, SpatialVlaConfig, ZoeDepthEstimator};
 use st_traces::PointTracker;
 
@@ -35,9 +36,9 @@ pub struct Example {
     pub episode: usize,
     /// Step of the frame.
     pub step: usize,
-    /// Pixels [1, 3, S, S] in [0, 1].
+    /// Pixels [N, 3, S, S] in [0, 1]: the frame, and for TraceVLA-style examples the traced frame.
     pub pixel_values: Tensor,
-    /// (Traced) depth [1, S, S] in metres.
+    /// (Traced) depth [N, S, S] in metres, one per image.
     pub depth: Tensor,
     /// Prompt, then the 12 action ids, then eos.
     pub input_ids: Vec<u32>,
@@ -93,6 +94,9 @@ pub struct Dataset {
     pub stats: DatasetStats,
     /// Intrinsics [1, 3, 3] scaled to the model input.
     pub intrinsics: Tensor,
+    /// The action grids the targets are encoded on: the base's, or fitted to the training
+    /// targets ([`TrainConfig::fit_grids`]).
+    pub bin_policy: BinPolicy,
 }
 
 /// Splits `0..n` into (train, val) episode lists, both sorted: a seeded shuffle, the first
@@ -184,6 +188,7 @@ fn samples_of(
         Traces::A => sc.traces.depth.variant = st_traces::DepthVariant::A,
         Traces::B => sc.traces.depth.variant = st_traces::DepthVariant::B,
         Traces::C => sc.traces.depth.variant = st_traces::DepthVariant::C,
+        Traces::TraceVla => sc.overlay = true,
     }
     sc.traces.buffer = cfg.buffer;
     sc.cache_dir.clone_from(&cfg.trace_cache);
@@ -219,6 +224,7 @@ fn raw_samples(
                 rgb: step.rgb.clone(),
                 traced_depth: depth,
                 num_traces: 0,
+                traced_rgb: None,
                 actions,
                 action_pad,
             });
@@ -273,8 +279,15 @@ fn to_examples(
                 ids
             }
         };
+        let mode = if smp.traced_rgb.is_some() {
+            InputMode::TraceVla {
+                separator: TRACEVLA_SEPARATOR,
+            }
+        } else {
+            InputMode::Single
+        };
         let mut input_ids = prompt_ids(
-            InputMode::Single,
+            mode,
             model.image_token_index,
             model.vision_config.num_patches(),
             model.bos_token_id,
@@ -291,11 +304,18 @@ fn to_examples(
         }
         input_ids.extend(&action_ids);
         input_ids.push(model.eos_token_id);
+        let mut pixel_values = st_model::preprocess::rgb_to_pixels(&smp.rgb, s, &dev)?;
+        let mut depth = st_model::preprocess::depth_to_tensor(&smp.traced_depth, s, &dev)?;
+        if let Some(traced) = &smp.traced_rgb {
+            let t = st_model::preprocess::rgb_to_pixels(traced, s, &dev)?;
+            pixel_values = Tensor::cat(&[&pixel_values, &t], 0)?;
+            depth = Tensor::cat(&[&depth, &depth], 0)?;
+        }
         out.push(Example {
             episode: smp.episode,
             step: smp.step,
-            pixel_values: st_model::preprocess::rgb_to_pixels(&smp.rgb, s, &dev)?,
-            depth: st_model::preprocess::depth_to_tensor(&smp.traced_depth, s, &dev)?,
+            pixel_values,
+            depth,
             input_ids,
             prompt_len,
             action_ids,
@@ -367,7 +387,19 @@ pub fn load_dataset(
     }
     let stats = acc.finish(None)?;
     let astats = action_stats(&stats);
-    let tok = ActionTokenizer::new(&processor.bin_policy, model.action_token_begin_idx);
+    let bin_policy = if cfg.fit_grids {
+        let targets: Vec<[f64; 7]> = train_s
+            .iter()
+            .filter_map(|s| s.actions.first())
+            .map(|a| normalize(&a.map(f64::from), &astats))
+            .collect();
+        fit_bin_policy(&targets, &processor.bin_policy).ok_or_else(|| {
+            TrainError::Data("no training targets to fit the action grids to".into())
+        })?
+    } else {
+        processor.bin_policy.clone()
+    };
+    let tok = ActionTokenizer::new(&bin_policy, model.action_token_begin_idx);
     let s = model.vision_config.image_size;
     Ok(Dataset {
         train: to_examples(train_s, model, &tok, &astats, text)?,
@@ -376,6 +408,7 @@ pub fn load_dataset(
         val_episodes,
         stats,
         intrinsics: intrinsics_tensor(processor, &cfg.stats_key, s)?,
+        bin_policy,
     })
 }
 

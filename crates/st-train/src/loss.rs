@@ -127,10 +127,12 @@ pub fn batch_suffix_logits(
     };
     let pixels = cat(&|e| &e.pixel_values)?;
     let depth = cat(&|e| &e.depth)?;
-    let k = if b == 1 {
+    // One intrinsics matrix per image (TraceVLA-style examples carry two).
+    let n_images = pixels.dim(0)?;
+    let k = if n_images == 1 {
         intrinsics.clone()
     } else {
-        Tensor::cat(&vec![intrinsics; b], 0)?
+        Tensor::cat(&vec![intrinsics; n_images], 0)?
     };
     let image = model.image_features(&pixels, Some(&depth), Some(&k))?;
     let embeds = model.input_embeds(&ids, &image.image_features)?;

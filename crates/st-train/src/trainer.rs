@@ -250,6 +250,35 @@ pub fn base_dir(cfg: &TrainConfig, run: &Path) -> Result<PathBuf> {
     Ok(dir)
 }
 
+/// Replaces the `bin_policy` of `dir/processor_config.json`, keeping every other field.
+fn write_bin_policy(dir: &Path, bins: &st_model::processor::BinPolicy) -> Result<()> {
+    let path = dir.join("processor_config.json");
+    let mut v: serde_json::Value = read_json(&path)?;
+    let bins = serde_json::to_value(bins).map_err(|e| TrainError::Json {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    match v.as_object_mut() {
+        Some(o) => {
+            o.insert("bin_policy".into(), bins);
+            o.insert(
+                "_note".into(),
+                serde_json::json!(
+                    "random checkpoint written by `stvla train --preset`: grids fitted to the \
+                     training targets (equal-probability Gaussian bins)"
+                ),
+            );
+        }
+        None => {
+            return Err(TrainError::Json {
+                path,
+                message: "expected a JSON object".into(),
+            })
+        }
+    }
+    write_json(&path, &v)
+}
+
 /// The text encoder of a checkpoint: its tokenizer, else byte ids.
 pub fn text_encoder(ckpt: &Checkpoint) -> Result<TextEncoder> {
     if ckpt.tokenizer_path.is_some() {
@@ -266,7 +295,7 @@ impl Trainer {
         cfg.validate()?;
         let base = base_dir(&cfg, run)?;
         let ckpt = Checkpoint::open(&base)?;
-        let processor = ckpt.processor.clone().ok_or_else(|| TrainError::Run {
+        let mut processor = ckpt.processor.clone().ok_or_else(|| TrainError::Run {
             dir: base.clone(),
             message: "base checkpoint has no processor_config.json (needed for the grids)".into(),
         })?;
@@ -274,6 +303,10 @@ impl Trainer {
         let sources = SampleSources::from_config(&cfg, &ckpt, &base)?;
         let store = store_dir(&cfg, run)?;
         let data = load_dataset(&cfg, &store, &ckpt.config, &processor, &text, &sources)?;
+        if cfg.fit_grids && data.bin_policy != processor.bin_policy {
+            write_bin_policy(&base, &data.bin_policy)?;
+            processor.bin_policy = data.bin_policy.clone();
+        }
         let lora = (cfg.mode == TrainMode::Lora).then(|| cfg.lora_config());
         let model = TrainModel::from_checkpoint(&ckpt, cfg.mode, lora)?;
         let opt = AdamW::new(

@@ -307,3 +307,110 @@ fn traced_samples_train_and_bad_settings_are_named() {
     let e = Trainer::create(bad, &dir.path().join("run3")).unwrap_err();
     assert!(e.to_string().contains("batch_size"), "{e}");
 }
+
+/// Grids equal up to JSON's float round trip (serde_json parses to within an ulp).
+fn same_grids(a: &st_model::processor::BinPolicy, b: &st_model::processor::BinPolicy) -> bool {
+    let flat = |p: &st_model::processor::BinPolicy| -> Vec<f64> {
+        let (t, r) = (&p.translation, &p.rotation);
+        [
+            &t.theta_bins,
+            &t.phi_bins,
+            &t.r_bins,
+            &r.roll_bins,
+            &r.pitch_bins,
+            &r.yaw_bins,
+        ]
+        .into_iter()
+        .flat_map(|v| v.iter().copied())
+        .collect()
+    };
+    let (a, b) = (flat(a), flat(b));
+    a.len() == b.len() && a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= 1e-12)
+}
+
+#[test]
+fn fitted_grids_come_from_the_targets_and_travel_with_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("store");
+    synthetic_store(&data, 2, 8);
+    let uniform = Trainer::create(tiny_config(&data), &dir.path().join("uniform")).unwrap();
+    let run = dir.path().join("fit");
+    let cfg = st_train::TrainConfig {
+        fit_grids: true,
+        ..tiny_config(&data)
+    };
+    let mut t = Trainer::create(cfg.clone(), &run).unwrap();
+    assert!(same_grids(
+        &uniform.data.bin_policy,
+        &st_model::init::uniform_bin_policy()
+    ));
+    assert!(!same_grids(&t.data.bin_policy, &uniform.data.bin_policy));
+    // SpatialVLA's Gaussian fit of the normalised training targets (the first of each chunk).
+    let targets: Vec<[f64; 7]> = t.data.train.iter().map(|e| e.actions[0]).collect();
+    let want = st_model::bins::fit_bin_policy(&targets, &uniform.data.bin_policy).unwrap();
+    assert_eq!(t.data.bin_policy, want);
+    // The run's base, its export and a resumed run all carry the fitted grids.
+    let base = st_model::processor::ProcessorConfig::from_file(
+        &run.join("base").join("processor_config.json"),
+    )
+    .unwrap();
+    assert!(same_grids(&base.bin_policy, &t.data.bin_policy));
+    t.train(RunOptions::default()).unwrap();
+    let out = dir.path().join("export");
+    st_train::export::export(&run, &out).unwrap();
+    let exported =
+        st_model::processor::ProcessorConfig::from_file(&out.join("processor_config.json"))
+            .unwrap();
+    assert!(same_grids(&exported.bin_policy, &t.data.bin_policy));
+    // Resuming refits the same grids from the same data, bit for bit.
+    assert_eq!(
+        Trainer::resume(&run).unwrap().data.bin_policy,
+        t.data.bin_policy
+    );
+    // A trained base's tokens mean its own grids: refitting them is refused.
+    let bad = st_train::TrainConfig {
+        base: Some(out),
+        preset: None,
+        ..cfg
+    };
+    let e = Trainer::create(bad, &dir.path().join("bad")).unwrap_err();
+    assert!(e.to_string().contains("fit_grids needs `preset`"), "{e}");
+}
+
+/// The TraceVLA-style baseline trains in the same runtime: each example holds the frame and the
+/// frame with the traces drawn (st-data's `overlay` samples, tested there), behind one prompt
+/// with two image blocks, and batches of such examples give the per-example loss.
+#[test]
+fn tracevla_style_examples_carry_two_images_and_train() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("store");
+    synthetic_store(&data, 2, 10);
+    let cfg = st_train::TrainConfig {
+        traces: Traces::TraceVla,
+        buffer: 4,
+        batch_size: 1,
+        ..tiny_config(&data)
+    };
+    let mut t = Trainer::create(cfg, &dir.path().join("run")).unwrap();
+    let mcfg = st_model::Checkpoint::open(&t.base_dir).unwrap().config;
+    let patches = mcfg.vision_config.num_patches();
+    let s = mcfg.vision_config.image_size;
+    for ex in &t.data.train {
+        assert_eq!(ex.pixel_values.dims(), &[2, 3, s, s]);
+        assert_eq!(ex.depth.dims(), &[2, s, s]);
+        let images = ex
+            .input_ids
+            .iter()
+            .filter(|&&i| i == mcfg.image_token_index)
+            .count();
+        assert_eq!(images, 2 * patches);
+        assert_eq!(ex.input_ids[patches], st_model::prompt::TRACEVLA_SEPARATOR);
+    }
+    let picks = [0usize, 1];
+    let (l1, _) = t.loss_and_grads(&picks).unwrap();
+    t.cfg.batch_size = 2;
+    let (l2, _) = t.loss_and_grads(&picks).unwrap();
+    assert!((l1 - l2).abs() < 1e-5 * l1.abs().max(1.0), "{l1} vs {l2}");
+    let summary = t.train(RunOptions::default()).unwrap();
+    assert!(summary.history.iter().all(|m| m.loss.is_finite()));
+}

@@ -81,6 +81,12 @@ fn train_tiny_on_sim_episodes_export_and_act() {
     ] {
         assert!(run.join(f).exists(), "{f}");
     }
+    // A preset's grids are fitted to the training targets by default.
+    let grids =
+        st_model::processor::ProcessorConfig::from_file(&run.join("base/processor_config.json"))
+            .unwrap()
+            .bin_policy;
+    assert_ne!(grids, st_model::init::uniform_bin_policy());
     let m = jsonl(&run.join("metrics.jsonl"));
     assert!(m.iter().all(|r| r["step"].is_u64() && r["lr"].is_f64()));
     let v = jsonl(&run.join("val_metrics.jsonl"));
@@ -227,6 +233,20 @@ fn bad_train_arguments_are_named() {
     );
     let (ok, _, err) = stvla(&[&base[..], &["--depth", "lidar"]].concat());
     assert!(!ok && err.contains("expected zoe or observation"), "{err}");
+    let (ok, _, err) = stvla(&[&base[..], &["--grids", "wide"]].concat());
+    assert!(!ok && err.contains("expected fit or uniform"), "{err}");
+    let (ok, _, err) = stvla(&[
+        "train",
+        "--base",
+        "b",
+        "--data",
+        "x",
+        "--grids",
+        "uniform",
+        "--out",
+        p(&run),
+    ]);
+    assert!(!ok && err.contains("a --base keeps its own grids"), "{err}");
     let (ok, _, err) = stvla(&[
         "train",
         "export",

@@ -15,18 +15,9 @@ pub fn load(name: &str) -> HashMap<String, Tensor> {
     st_model::checkpoint::read_tensors(&fixtures().join(name), &Device::Cpu).unwrap()
 }
 
+/// The largest absolute difference between two tensors of one shape, in f32.
 pub fn max_abs(a: &Tensor, b: &Tensor) -> f32 {
-    assert_eq!(a.dims(), b.dims(), "shape");
-    (a.to_dtype(DType::F32).unwrap() - b.to_dtype(DType::F32).unwrap())
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
+    st_model::ops::max_abs_diff(a, b).unwrap()
 }
 
 pub fn ids(t: &Tensor) -> Vec<u32> {

@@ -76,16 +76,7 @@ pub fn tiny_config(data: &Path) -> TrainConfig {
 
 /// Max |a - b| of two tensors.
 pub fn max_abs(a: &candle_core::Tensor, b: &candle_core::Tensor) -> f32 {
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
+    st_model::ops::max_abs_diff(a, b).unwrap()
 }
 
 /// Whether two tensors hold the same bits.

@@ -54,6 +54,10 @@ struct RunArgs {
     /// Seed of the preset's random weights.
     #[arg(long, default_value_t = 0)]
     init_seed: u64,
+    /// Action grids of a --preset model: fit (equal-probability Gaussian bins fitted to the
+    /// training targets, as SpatialVLA's are) or uniform (the placeholders). A --base keeps its own.
+    #[arg(long, default_value = "fit")]
+    grids: String,
     /// Episode store (`stvla sim record`, `stvla data export`) or a Bridge RLDS dataset folder
     /// (converted once into RUN/rlds_store; it has no depth, so add --depth zoe).
     #[arg(long)]
@@ -64,7 +68,8 @@ struct RunArgs {
     /// Held-out validation episodes (token accuracy and action error after each epoch).
     #[arg(long, default_value_t = 0)]
     val_episodes: usize,
-    /// Spatial Traces in the depth: none, a, b or c.
+    /// Spatial Traces in the depth: none, a, b or c; or tracevla (the TraceVLA-style baseline:
+    /// raw depth, and a second image with the traces drawn on the frame).
     #[arg(long, default_value = "c")]
     traces: String,
     /// Observation buffer of the trace pipeline (frames).
@@ -181,6 +186,14 @@ impl RunArgs {
             "mse" => LossKind::Mse,
             s => bail!("--loss `{s}`: expected ce or mse"),
         };
+        let fit_grids = match self.grids.as_str() {
+            "fit" => self.preset.is_some(),
+            "uniform" if self.preset.is_some() => false,
+            "uniform" => {
+                bail!("--grids uniform is for --preset models: a --base keeps its own grids")
+            }
+            g => bail!("--grids `{g}`: expected fit or uniform"),
+        };
         let traces: Traces = self.traces.parse()?;
         let cotracker = self
             .tracker
@@ -224,6 +237,7 @@ impl RunArgs {
             trace_cache: self.trace_cache.clone(),
             depth: self.depth,
             cotracker,
+            fit_grids,
         })
     }
 }

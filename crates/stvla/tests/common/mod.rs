@@ -23,18 +23,7 @@ pub fn stvla(args: &[&str]) -> (bool, String, String) {
 
 /// The largest absolute difference between two tensors of one shape, in f32.
 pub fn max_abs(a: &st_model::candle_core::Tensor, b: &st_model::candle_core::Tensor) -> f32 {
-    use st_model::candle_core::DType;
-    assert_eq!(a.dims(), b.dims(), "shape");
-    (a.to_dtype(DType::F32).unwrap() - b.to_dtype(DType::F32).unwrap())
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
+    st_model::ops::max_abs_diff(a, b).unwrap()
 }
 
 /// A path as a command-line argument.
