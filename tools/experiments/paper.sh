@@ -2,8 +2,10 @@
 # The paper's experiment in our simulator (EXPERIMENTS.md, section 3), end to end:
 #   1. scripted demonstrations: the clean expert, then DART-style noisy passes (successes only);
 #   2. the base: the `small` preset trained from scratch on them without traces (our stand-in for
-#      the pre-trained SpatialVLA);
-#   3. LoRA fine-tuning on 52 of them, without traces and with traces C/30, as the paper does;
+#      the pre-trained SpatialVLA; its action grids fitted to the targets);
+#   3. LoRA fine-tuning on 52 of them, without traces, with traces C/30 and TraceVLA-style, as the
+#      paper does (statistics recomputed from the 52, as SpatialVLA does), and without traces and
+#      with C/30 again keeping the base's statistics (--stats base);
 #   4. `stvla eval sweep` over every row of the paper's tables.
 # Usage: tools/experiments/paper.sh [EXP_DIR] (default exp/); STVLA=path/to/stvla (default: the
 # release build, built first). Each stage is skipped when its output exists, so a stopped run
@@ -38,6 +40,9 @@ train run_base ck_base --preset small --traces none --epochs 2 --lr 1e-3 --warmu
 FT=(--base "$EXP/ck_base" --episodes 52 --lora-rank 32 --lora-alpha 32 --lr 5e-4 --epochs 1)
 train run_ft_none ck_ft_none "${FT[@]}" --traces none
 train run_ft_c30 ck_ft_c30 "${FT[@]}" --traces c --buffer 30 --trace-cache "$EXP/trcache"
+train run_ft_tracevla ck_ft_tracevla "${FT[@]}" --traces tracevla --buffer 30 --trace-cache "$EXP/trcache"
+train run_bs_none ck_bs_none "${FT[@]}" --stats base --traces none
+train run_bs_c30 ck_bs_c30 "${FT[@]}" --stats base --traces c --buffer 30 --trace-cache "$EXP/trcache"
 
 cat > "$EXP/sweep.toml" <<TOML
 out = "$EXP/sweep"
@@ -69,6 +74,23 @@ traces = "tracevla"
 label = "Fine-tuned, no traces"
 policy = "$EXP/ck_ft_none"
 traces = "none"
+
+[[run]]
+label = "Fine-tuned TraceVLA-style"
+policy = "$EXP/ck_ft_tracevla"
+traces = "tracevla"
+buffer = 30
+
+[[run]]
+label = "Fine-tuned, no traces, base statistics"
+policy = "$EXP/ck_bs_none"
+traces = "none"
+
+[[run]]
+label = "ST-VLA C/30, base statistics"
+policy = "$EXP/ck_bs_c30"
+traces = "c"
+buffer = 30
 
 [[run]]
 label = "ST-VLA C/30"

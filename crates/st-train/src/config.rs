@@ -167,6 +167,12 @@ pub struct TrainConfig {
     /// uniform placeholders. Only with `preset`: a trained base's tokens mean its own grids.
     #[serde(default)]
     pub fit_grids: bool,
+    /// Normalise the targets with the base checkpoint's statistics instead of recomputing them
+    /// from the training data. SpatialVLA recomputes them and then adapts its grids and action
+    /// embeddings to the new data; without that adaptation, recomputed statistics move the
+    /// targets to other bins than the base learned. Only with `base`.
+    #[serde(default)]
+    pub base_stats: bool,
 }
 
 /// CoTracker3 as the trace model of a run.
@@ -211,6 +217,7 @@ impl Default for TrainConfig {
             depth: DepthSource::Observation,
             cotracker: None,
             fit_grids: false,
+            base_stats: false,
         }
     }
 }
@@ -221,6 +228,9 @@ impl TrainConfig {
         let bad = |m: String| Err(TrainError::Config(m));
         if self.base.is_some() == self.preset.is_some() {
             return bad("give exactly one of `base` (a checkpoint dir) and `preset`".into());
+        }
+        if self.base_stats && self.base.is_none() {
+            return bad("base_stats needs `base`: a preset has no statistics of its own".into());
         }
         if self.fit_grids && self.base.is_some() {
             return bad(

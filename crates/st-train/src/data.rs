@@ -355,8 +355,8 @@ pub fn store_dir(cfg: &TrainConfig, run: &Path) -> Result<PathBuf> {
 }
 
 /// Loads the episode store at `store` (see [`store_dir`]), splits it, computes the training
-/// statistics and builds the examples for `model` with `processor`'s grids and intrinsics, the
-/// depth and tracks from `sources`.
+/// statistics (or takes `base_stats`) and builds the examples for `model` with `processor`'s
+/// grids and intrinsics, the depth and tracks from `sources`.
 pub fn load_dataset(
     cfg: &TrainConfig,
     store: &Path,
@@ -364,6 +364,7 @@ pub fn load_dataset(
     processor: &ProcessorConfig,
     text: &TextEncoder,
     sources: &SampleSources,
+    base_stats: Option<DatasetStats>,
 ) -> Result<Dataset> {
     let store = EpisodeStore::open(store)?;
     let (train_episodes, val_episodes) =
@@ -385,7 +386,10 @@ pub fn load_dataset(
             .collect();
         acc.add_episode(&targets);
     }
-    let stats = acc.finish(None)?;
+    let stats = match base_stats {
+        Some(s) => s,
+        None => acc.finish(None)?,
+    };
     let astats = action_stats(&stats);
     let bin_policy = if cfg.fit_grids {
         let targets: Vec<[f64; 7]> = train_s

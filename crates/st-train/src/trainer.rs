@@ -250,6 +250,34 @@ pub fn base_dir(cfg: &TrainConfig, run: &Path) -> Result<PathBuf> {
     Ok(dir)
 }
 
+/// The statistics of the base checkpoint in `dir`: those under `key`, else its only ones.
+fn read_base_stats(dir: &Path, key: &str) -> Result<st_data::stats::DatasetStats> {
+    let path = dir.join("processor_config.json");
+    let v: serde_json::Value = read_json(&path)?;
+    let all = v
+        .get("statistics")
+        .and_then(|s| s.as_object())
+        .cloned()
+        .unwrap_or_default();
+    let entry = match (all.get(key), all.len()) {
+        (Some(e), _) => e.clone(),
+        (None, 1) => all.values().next().cloned().unwrap_or_default(),
+        _ => {
+            return Err(TrainError::Json {
+                path,
+                message: format!(
+                    "statistics: no `{key}` among {:?}; name one with --stats-key",
+                    all.keys().collect::<Vec<_>>()
+                ),
+            })
+        }
+    };
+    serde_json::from_value(entry).map_err(|e| TrainError::Json {
+        path,
+        message: format!("statistics: {e} (expected mean/std/min/max/q01/q99/mask, num_transitions, num_trajectories)"),
+    })
+}
+
 /// Replaces the `bin_policy` of `dir/processor_config.json`, keeping every other field.
 fn write_bin_policy(dir: &Path, bins: &st_model::processor::BinPolicy) -> Result<()> {
     let path = dir.join("processor_config.json");
@@ -302,7 +330,20 @@ impl Trainer {
         let text = text_encoder(&ckpt)?;
         let sources = SampleSources::from_config(&cfg, &ckpt, &base)?;
         let store = store_dir(&cfg, run)?;
-        let data = load_dataset(&cfg, &store, &ckpt.config, &processor, &text, &sources)?;
+        let base_stats = if cfg.base_stats {
+            Some(read_base_stats(&base, &cfg.stats_key)?)
+        } else {
+            None
+        };
+        let data = load_dataset(
+            &cfg,
+            &store,
+            &ckpt.config,
+            &processor,
+            &text,
+            &sources,
+            base_stats,
+        )?;
         if cfg.fit_grids && data.bin_policy != processor.bin_policy {
             write_bin_policy(&base, &data.bin_policy)?;
             processor.bin_policy = data.bin_policy.clone();

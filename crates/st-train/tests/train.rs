@@ -367,14 +367,43 @@ fn fitted_grids_come_from_the_targets_and_travel_with_the_run() {
         Trainer::resume(&run).unwrap().data.bin_policy,
         t.data.bin_policy
     );
-    // A trained base's tokens mean its own grids: refitting them is refused.
+    // Fine-tuning with the base's statistics encodes every target as the base run did.
+    let ft = Trainer::create(
+        st_train::TrainConfig {
+            base: Some(out.clone()),
+            preset: None,
+            mode: st_train::config::TrainMode::Lora,
+            base_stats: true,
+            ..tiny_config(&data)
+        },
+        &dir.path().join("ft"),
+    )
+    .unwrap();
+    let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-12);
+    let (fs, ts) = (&ft.data.stats.action, &t.data.stats.action);
+    assert!(
+        close(&fs.q01, &ts.q01) && close(&fs.q99, &ts.q99),
+        "{fs:?} vs {ts:?}"
+    );
+    let ids = |t: &Trainer| -> Vec<Vec<u32>> {
+        t.data.train.iter().map(|e| e.action_ids.clone()).collect()
+    };
+    assert_eq!(ids(&ft), ids(&t));
+    // A trained base's tokens mean its own grids: refitting them is refused; a preset has no
+    // statistics to reuse.
     let bad = st_train::TrainConfig {
         base: Some(out),
         preset: None,
-        ..cfg
+        ..cfg.clone()
     };
     let e = Trainer::create(bad, &dir.path().join("bad")).unwrap_err();
     assert!(e.to_string().contains("fit_grids needs `preset`"), "{e}");
+    let bad = st_train::TrainConfig {
+        base_stats: true,
+        ..cfg
+    };
+    let e = Trainer::create(bad, &dir.path().join("bad2")).unwrap_err();
+    assert!(e.to_string().contains("base_stats needs `base`"), "{e}");
 }
 
 /// The TraceVLA-style baseline trains in the same runtime: each example holds the frame and the

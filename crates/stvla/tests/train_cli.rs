@@ -247,6 +247,8 @@ fn bad_train_arguments_are_named() {
         p(&run),
     ]);
     assert!(!ok && err.contains("a --base keeps its own grids"), "{err}");
+    let (ok, _, err) = stvla(&[&base[..], &["--stats", "base"]].concat());
+    assert!(!ok && err.contains("--stats base needs --base"), "{err}");
     let (ok, _, err) = stvla(&[
         "train",
         "export",

@@ -58,6 +58,11 @@ struct RunArgs {
     /// training targets, as SpatialVLA's are) or uniform (the placeholders). A --base keeps its own.
     #[arg(long, default_value = "fit")]
     grids: String,
+    /// Statistics the targets are normalised with: data (recomputed from the training data, as
+    /// SpatialVLA does) or base (the --base checkpoint's, so the targets fall in the bins the
+    /// base learned).
+    #[arg(long, default_value = "data")]
+    stats: String,
     /// Episode store (`stvla sim record`, `stvla data export`) or a Bridge RLDS dataset folder
     /// (converted once into RUN/rlds_store; it has no depth, so add --depth zoe).
     #[arg(long)]
@@ -194,6 +199,12 @@ impl RunArgs {
             }
             g => bail!("--grids `{g}`: expected fit or uniform"),
         };
+        let base_stats = match self.stats.as_str() {
+            "data" => false,
+            "base" if self.base.is_some() => true,
+            "base" => bail!("--stats base needs --base: a --preset model has no statistics"),
+            s => bail!("--stats `{s}`: expected data or base"),
+        };
         let traces: Traces = self.traces.parse()?;
         let cotracker = self
             .tracker
@@ -238,6 +249,7 @@ impl RunArgs {
             depth: self.depth,
             cotracker,
             fit_grids,
+            base_stats,
         })
     }
 }
