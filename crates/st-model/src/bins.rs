@@ -2,8 +2,9 @@
 //! distribution per coordinate (theta, phi, r of the normalised translation; roll, pitch, yaw),
 //! and boundaries `ppf(linspace(cdf(lo), cdf(hi), n + 1))` clipped to the coordinate's range.
 //! Real checkpoints ship their grids, which are loaded, never recomputed; fitting is for models
-//! trained here from scratch, whose uniform placeholder grids put almost every training action
-//! into the few bins around zero.
+//! trained here from scratch, whose uniform placeholder grids spend as many bins on the rare
+//! large actions as on the frequent small ones. Equal-probability bins balance how often each
+//! token is used; they are not finer everywhere (a coordinate far from normal gains nothing).
 
 use crate::processor::{BinPolicy, RotationBins, TranslationBins};
 
