@@ -5,7 +5,8 @@
 #      the pre-trained SpatialVLA; its action grids fitted to the targets);
 #   3. LoRA fine-tuning on 52 of them, without traces, with traces C/30 and TraceVLA-style, as the
 #      paper does (statistics recomputed from the 52, as SpatialVLA does), and without traces and
-#      with C/30 again keeping the base's statistics (--stats base);
+#      with C/30 again keeping the base's statistics (--stats base), and each ablation setting
+#      (C/15, C/7, A/30, A/15) fine-tuned on its own the same way;
 #   4. `stvla eval sweep` over every row of the paper's tables.
 # Usage: tools/experiments/paper.sh [EXP_DIR] (default exp/); STVLA=path/to/stvla (default: the
 # release build, built first). Each stage is skipped when its output exists, so a stopped run
@@ -43,6 +44,12 @@ train run_ft_c30 ck_ft_c30 "${FT[@]}" --traces c --buffer 30 --trace-cache "$EXP
 train run_ft_tracevla ck_ft_tracevla "${FT[@]}" --traces tracevla --buffer 30 --trace-cache "$EXP/trcache"
 train run_bs_none ck_bs_none "${FT[@]}" --stats base --traces none
 train run_bs_c30 ck_bs_c30 "${FT[@]}" --stats base --traces c --buffer 30 --trace-cache "$EXP/trcache"
+# Each ablation setting fine-tuned on its own, as the paper does (base statistics).
+for vb in "c 15" "c 7" "a 30" "a 15"; do
+  set -- $vb
+  train "run_bs_$1$2" "ck_bs_$1$2" "${FT[@]}" --stats base --traces "$1" --buffer "$2" \
+    --trace-cache "$EXP/trcache"
+done
 
 cat > "$EXP/sweep.toml" <<TOML
 out = "$EXP/sweep"
@@ -91,6 +98,30 @@ label = "ST-VLA C/30, base statistics"
 policy = "$EXP/ck_bs_c30"
 traces = "c"
 buffer = 30
+
+[[run]]
+label = "ST-VLA C/15, own fine-tune, base statistics"
+policy = "$EXP/ck_bs_c15"
+traces = "c"
+buffer = 15
+
+[[run]]
+label = "ST-VLA C/7, own fine-tune, base statistics"
+policy = "$EXP/ck_bs_c7"
+traces = "c"
+buffer = 7
+
+[[run]]
+label = "ST-VLA A/30, own fine-tune, base statistics"
+policy = "$EXP/ck_bs_a30"
+traces = "a"
+buffer = 30
+
+[[run]]
+label = "ST-VLA A/15, own fine-tune, base statistics"
+policy = "$EXP/ck_bs_a15"
+traces = "a"
+buffer = 15
 
 [[run]]
 label = "ST-VLA C/30"
