@@ -37,18 +37,33 @@ fn collect(store: &EpisodeStore, cfg: &SampleConfig) -> Vec<TrainingSample> {
         .collect()
 }
 
-#[test]
-fn samples_follow_the_inference_pipeline_and_pad_chunks() {
-    let dir = tempfile::tempdir().unwrap();
-    let store = demo_store(&dir.path().join("store"), 14);
-    let cfg = SampleConfig {
+/// Buffer 7, cached below `dir/cache`.
+fn cached_config(dir: &std::path::Path) -> SampleConfig {
+    SampleConfig {
         traces: st_traces::SpatialTracesConfig {
             buffer: 7,
             ..Default::default()
         },
-        cache_dir: Some(dir.path().join("cache")),
+        cache_dir: Some(dir.join("cache")),
         ..SampleConfig::default()
-    };
+    }
+}
+
+/// The inference pipeline's output on the first `n` frames of episode 0.
+fn direct_steps(store: &EpisodeStore, cfg: &SampleConfig, n: usize) -> Vec<st_traces::StepOutput> {
+    let ep = store.read_episode(0).unwrap();
+    let mut p = SpatialTraces::new(cfg.traces.clone(), cfg.lk).unwrap();
+    ep.steps[..n]
+        .iter()
+        .map(|s| p.step(s.rgb.clone(), s.depth.clone().unwrap()).unwrap())
+        .collect()
+}
+
+#[test]
+fn samples_follow_the_inference_pipeline_and_pad_chunks() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = demo_store(&dir.path().join("store"), 14);
+    let cfg = cached_config(dir.path());
     let samples = collect(&store, &cfg);
     // 14 steps: first and last dropped.
     assert_eq!(samples.len(), 12);
@@ -65,12 +80,7 @@ fn samples_follow_the_inference_pipeline_and_pad_chunks() {
     assert!((samples[0].actions[0][0] - dx).abs() < 1e-9);
 
     // The traced depth is what the inference pipeline gives on the same frames.
-    let ep = store.read_episode(0).unwrap();
-    let mut p = SpatialTraces::new(cfg.traces.clone(), cfg.lk).unwrap();
-    let mut direct = Vec::new();
-    for s in &ep.steps[..13] {
-        direct.push(p.step(s.rgb.clone(), s.depth.clone().unwrap()).unwrap());
-    }
+    let direct = direct_steps(&store, &cfg, 13);
     for s in &samples {
         assert_eq!(
             s.traced_depth, direct[s.step].traced_depth,
@@ -134,13 +144,8 @@ fn overlay_samples_draw_the_traces_into_the_frame_and_keep_the_depth() {
     let dir = tempfile::tempdir().unwrap();
     let store = demo_store(&dir.path().join("store"), 14);
     let cfg = SampleConfig {
-        traces: st_traces::SpatialTracesConfig {
-            buffer: 7,
-            ..Default::default()
-        },
-        cache_dir: Some(dir.path().join("cache")),
         overlay: true,
-        ..SampleConfig::default()
+        ..cached_config(dir.path())
     };
     assert_ne!(
         cfg.cache_key(),
@@ -152,11 +157,7 @@ fn overlay_samples_draw_the_traces_into_the_frame_and_keep_the_depth() {
     );
     let samples = collect(&store, &cfg);
     let ep = store.read_episode(0).unwrap();
-    let mut p = SpatialTraces::new(cfg.traces.clone(), cfg.lk).unwrap();
-    let direct: Vec<_> = ep.steps[..13]
-        .iter()
-        .map(|s| p.step(s.rgb.clone(), s.depth.clone().unwrap()).unwrap())
-        .collect();
+    let direct = direct_steps(&store, &cfg, 13);
     let mut drawn = 0;
     for s in &samples {
         let frame = &ep.steps[s.step];

@@ -75,10 +75,7 @@ impl ActionTokenizer {
     #[must_use]
     pub fn encode(&self, a: &[f64; 7]) -> [u32; 3] {
         let t = &self.bins.translation;
-        let (x, y, z) = (a[0], a[1], a[2]);
-        let theta = (x * x + y * y).sqrt().atan2(z);
-        let phi = y.atan2(x);
-        let r = (x * x + y * y + z * z).sqrt();
+        let [theta, phi, r, ..] = crate::bins::grid_coordinates(a);
         let inner = |b: &[f64], v: f64| digitize(v, &b[1..b.len() - 1]);
         let ti = inner(&t.theta_bins, theta);
         let pi = inner(&t.phi_bins, phi);

@@ -119,6 +119,21 @@ pub fn norm_ppf(p: f64) -> f64 {
     x - u / (1.0 + x * u / 2.0)
 }
 
+/// SpatialVLA's range of each grid coordinate (`range_bins`): theta in [0, pi], phi in
+/// [-pi, pi], r in [0, sqrt 3], roll, pitch and yaw in [-1, 1].
+#[must_use]
+pub fn coordinate_ranges() -> [(f64, f64); 6] {
+    let pi = std::f64::consts::PI;
+    [
+        (0.0, pi),
+        (-pi, pi),
+        (0.0, 3f64.sqrt()),
+        (-1.0, 1.0),
+        (-1.0, 1.0),
+        (-1.0, 1.0),
+    ]
+}
+
 /// The grid coordinates of one normalised action: theta, phi, r of the translation (as the
 /// tokenizer encodes them) and roll, pitch, yaw.
 #[must_use]
@@ -139,24 +154,23 @@ pub fn grid_coordinates(a: &[f64; 7]) -> [f64; 6] {
 #[must_use]
 pub fn fit_bin_policy(actions: &[[f64; 7]], like: &BinPolicy) -> Option<BinPolicy> {
     let coords: Vec<[f64; 6]> = actions.iter().map(grid_coordinates).collect();
-    let column = |k: usize| -> Option<Gaussian> {
-        Gaussian::fit(&coords.iter().map(|c| c[k]).collect::<Vec<_>>())
-    };
-    let pi = std::f64::consts::PI;
-    let bins = |k: usize, lo: f64, hi: f64, like: &[f64]| -> Option<Vec<f64>> {
-        Some(column(k)?.equal_probability_bins(lo, hi, like.len().saturating_sub(1).max(1)))
+    let ranges = coordinate_ranges();
+    let bins = |k: usize, like: &[f64]| -> Option<Vec<f64>> {
+        let g = Gaussian::fit(&coords.iter().map(|c| c[k]).collect::<Vec<_>>())?;
+        let (lo, hi) = ranges[k];
+        Some(g.equal_probability_bins(lo, hi, like.len().saturating_sub(1).max(1)))
     };
     let (t, r) = (&like.translation, &like.rotation);
     Some(BinPolicy {
         translation: TranslationBins {
-            theta_bins: bins(0, 0.0, pi, &t.theta_bins)?,
-            phi_bins: bins(1, -pi, pi, &t.phi_bins)?,
-            r_bins: bins(2, 0.0, 3f64.sqrt(), &t.r_bins)?,
+            theta_bins: bins(0, &t.theta_bins)?,
+            phi_bins: bins(1, &t.phi_bins)?,
+            r_bins: bins(2, &t.r_bins)?,
         },
         rotation: RotationBins {
-            roll_bins: bins(3, -1.0, 1.0, &r.roll_bins)?,
-            pitch_bins: bins(4, -1.0, 1.0, &r.pitch_bins)?,
-            yaw_bins: bins(5, -1.0, 1.0, &r.yaw_bins)?,
+            roll_bins: bins(3, &r.roll_bins)?,
+            pitch_bins: bins(4, &r.pitch_bins)?,
+            yaw_bins: bins(5, &r.yaw_bins)?,
         },
     })
 }

@@ -166,22 +166,23 @@ fn sample_weights(
 /// checkpoints ship fitted grids, which are loaded, never recomputed).
 #[must_use]
 pub fn uniform_bin_policy() -> BinPolicy {
-    let lin = |lo: f64, hi: f64, n: usize| -> Vec<f64> {
+    let ranges = crate::bins::coordinate_ranges();
+    let lin = |k: usize, n: usize| -> Vec<f64> {
+        let (lo, hi) = ranges[k];
         (0..=n)
             .map(|i| lo + (hi - lo) * i as f64 / n as f64)
             .collect()
     };
-    let pi = std::f64::consts::PI;
     BinPolicy {
         translation: TranslationBins {
-            theta_bins: lin(0.0, pi, 16),
-            phi_bins: lin(-pi, pi, 32),
-            r_bins: lin(0.0, 3f64.sqrt(), 8),
+            theta_bins: lin(0, 16),
+            phi_bins: lin(1, 32),
+            r_bins: lin(2, 8),
         },
         rotation: RotationBins {
-            roll_bins: lin(-1.0, 1.0, 16),
-            pitch_bins: lin(-1.0, 1.0, 16),
-            yaw_bins: lin(-1.0, 1.0, 16),
+            roll_bins: lin(3, 16),
+            pitch_bins: lin(4, 16),
+            yaw_bins: lin(5, 16),
         },
     }
 }

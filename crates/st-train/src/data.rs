@@ -377,18 +377,20 @@ pub fn load_dataset(
             store.root().display()
         )));
     }
-    let mut acc = StatsAccumulator::new();
-    for &e in &train_episodes {
-        let targets: Vec<[f32; 7]> = train_s
-            .iter()
-            .filter(|s| s.episode == e)
-            .filter_map(|s| s.actions.first().copied())
-            .collect();
-        acc.add_episode(&targets);
-    }
     let stats = match base_stats {
         Some(s) => s,
-        None => acc.finish(None)?,
+        None => {
+            let mut acc = StatsAccumulator::new();
+            for &e in &train_episodes {
+                let targets: Vec<[f32; 7]> = train_s
+                    .iter()
+                    .filter(|s| s.episode == e)
+                    .filter_map(|s| s.actions.first().copied())
+                    .collect();
+                acc.add_episode(&targets);
+            }
+            acc.finish(None)?
+        }
     };
     let astats = action_stats(&stats);
     let bin_policy = if cfg.fit_grids {
