@@ -17,12 +17,14 @@
 
 pub mod error;
 pub mod policy;
+pub mod quantized;
 pub mod replay;
 pub mod scripted;
 pub mod stvla;
 
 pub use error::PolicyError;
 pub use policy::{ActionChunk, Policy, PolicyFactory, PolicyMetadata, PolicyObservation};
+pub use quantized::{ActionGrid, QuantizedPolicy};
 pub use replay::ReplayPolicy;
 pub use scripted::ScriptedPolicy;
 pub use st_core::DepthSource;

@@ -5,12 +5,16 @@
 //!
 //! 1. **Warm-up**: during the first [`SelectConfig::warmup_steps`] steps of an episode (steps
 //!    `0..warmup_steps`) no trace is selected.
-//! 2. **Kept positions**: a trace is the last [`SelectConfig::window`] positions of a track (all of
-//!    them when the track is shorter).
-//! 3. **Leaving the image / not visible**: a track is dropped when any kept position is outside
-//!    the image (`0 <= x < width`, `0 <= y < height`, TraceVLA's test), not finite, or marked not
-//!    visible by the tracker. With [`ActivitySpan::Buffer`] the same test covers every buffered
-//!    position.
+//! 2. **Kept positions**: a trace runs through the buffer (the paper's `(x_0..x_b)`) as far back
+//!    as its point is followed: the track's latest run of positions that are inside the image
+//!    (`0 <= x < width`, `0 <= y < height`, TraceVLA's test), finite and marked visible by the
+//!    tracker, capped at the last [`SelectConfig::window`] positions when a window is set.
+//! 3. **Too short**: a track is dropped when that run holds fewer than
+//!    [`SelectConfig::min_positions`] positions (10, TraceVLA's window; all of them when the
+//!    buffer or window is shorter). So a point lost and picked up again by a streaming tracker
+//!    draws only its trace since then, and `window = Some(10)` with the default minimum is
+//!    exactly TraceVLA's rule (the last 10 positions, all inside and visible). With
+//!    [`ActivitySpan::Buffer`] every buffered position must pass the test instead.
 //! 4. **Active**: the mean over steps of the per-step L1 displacement `|dx| + |dy|` must exceed
 //!    [`SelectConfig::active_threshold`] (1.0 px), measured over the kept positions
 //!    ([`ActivitySpan::Window`], default) or over the whole buffer ([`ActivitySpan::Buffer`], as
@@ -31,7 +35,8 @@ use crate::tracker::Tracks;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ActivitySpan {
-    /// The kept `window` positions, the ones that are drawn (default).
+    /// The kept positions, the ones that are drawn (default; the whole buffer without a
+    /// `window`).
     #[default]
     Window,
     /// Every buffered position, as TraceVLA's `trace_processor.py` does; the track must then be
@@ -46,9 +51,13 @@ pub struct SelectConfig {
     /// `K`: how many traces a step draws (TraceVLA: 5). Steps with `K` or fewer active tracks get
     /// none.
     pub num_traces: usize,
-    /// How many of the latest positions of a track form its trace (TraceVLA, Bridge: 10). At
-    /// least 2.
-    pub window: usize,
+    /// At most how many of the latest positions of a track form its trace; `None` (the default)
+    /// allows every buffered position, so the buffer length sets the trace length. TraceVLA's
+    /// overlay keeps 10 for Bridge. At least 2.
+    pub window: Option<usize>,
+    /// The fewest kept positions a trace may have (10); a buffer or window shorter than this
+    /// asks for all of its positions. At least 2.
+    pub min_positions: usize,
     /// A track is active when its mean per-step L1 displacement exceeds this many pixels (1.0).
     pub active_threshold: f32,
     /// Steps at the start of an episode without traces (the paper: 5).
@@ -63,7 +72,8 @@ impl Default for SelectConfig {
     fn default() -> Self {
         Self {
             num_traces: 5,
-            window: 10,
+            window: None,
+            min_positions: 10,
             active_threshold: 1.0,
             warmup_steps: 5,
             activity_span: ActivitySpan::Window,
@@ -80,10 +90,15 @@ impl SelectConfig {
                 "selection: num_traces (K) must be at least 1".into(),
             ));
         }
-        if self.window < 2 {
+        if let Some(w) = self.window.filter(|&w| w < 2) {
             return Err(TraceError::Invalid(format!(
-                "selection: window must be at least 2 positions, got {}",
-                self.window
+                "selection: window must be at least 2 positions, got {w}"
+            )));
+        }
+        if self.min_positions < 2 {
+            return Err(TraceError::Invalid(format!(
+                "selection: min_positions must be at least 2, got {}",
+                self.min_positions
             )));
         }
         if !self.active_threshold.is_finite() || self.active_threshold < 0.0 {
@@ -192,14 +207,11 @@ pub fn select_traces(
             ..Selection::default()
         });
     }
-    let kept = cfg.window.min(frames);
-    let first_kept = frames - kept;
-    let first_tested = match cfg.activity_span {
-        ActivitySpan::Window => first_kept,
-        ActivitySpan::Buffer => 0,
-    };
+    let cap = cfg.window.map_or(frames, |w| w.min(frames));
+    let need = cfg.min_positions.min(cap);
     let mut eligible = 0;
-    let mut active: Vec<(usize, f32)> = Vec::new();
+    // (track, first kept frame, mean displacement)
+    let mut active: Vec<(usize, usize, f32)> = Vec::new();
     for (i, (pts, vis)) in tracks.points.iter().zip(&tracks.visible).enumerate() {
         if pts.len() != frames || vis.len() != frames {
             return Err(TraceError::Invalid(format!(
@@ -209,17 +221,27 @@ pub fn select_traces(
                 vis.len()
             )));
         }
-        let span = first_tested..frames;
-        let ok = span
-            .clone()
-            .all(|t| vis[t] && inside(pts[t], width, height));
-        if !ok {
+        let seen = |t: usize| vis[t] && inside(pts[t], width, height);
+        let mut start = frames;
+        while start > frames - cap && seen(start - 1) {
+            start -= 1;
+        }
+        if frames - start < need {
             continue;
         }
+        let tested = match cfg.activity_span {
+            ActivitySpan::Window => start,
+            ActivitySpan::Buffer => {
+                if !(0..frames).all(seen) {
+                    continue;
+                }
+                0
+            }
+        };
         eligible += 1;
-        let disp = mean_l1_displacement(&pts[span]);
+        let disp = mean_l1_displacement(&pts[tested..]);
         if disp > cfg.active_threshold {
-            active.push((i, disp));
+            active.push((i, start, disp));
         }
     }
     let k = cfg.num_traces;
@@ -241,11 +263,11 @@ pub fn select_traces(
     let traces = chosen
         .into_iter()
         .map(|j| {
-            let (track, disp) = active[j];
+            let (track, first_frame, disp) = active[j];
             Trace {
                 track,
-                first_frame: first_kept,
-                points: tracks.points[track][first_kept..].to_vec(),
+                first_frame,
+                points: tracks.points[track][first_frame..].to_vec(),
                 mean_displacement: disp,
             }
         })

@@ -49,7 +49,9 @@ fn check_on_block(frames: &[DemoFrame], outs: &[StepOutput], tol: f32, kept: usi
         steps_with += 1;
         assert_eq!(o.traces.len(), 5, "step {}", o.step);
         for tr in &o.traces {
-            assert_eq!(tr.points.len(), kept.min(o.step + 1), "step {}", o.step);
+            let len = tr.points.len();
+            let most = kept.min(o.step + 1);
+            assert!(len <= most && len >= most.min(10), "step {}: {len}", o.step);
             for (k, p) in tr.points.iter().enumerate() {
                 let f = o.buffer_start + tr.first_frame + k;
                 let [x0, y0, x1, y1] = frames[f].block;
@@ -102,7 +104,7 @@ fn streaming_traces_follow_the_block_and_variant_c_is_exact() {
             "warm-up depth untouched"
         );
     }
-    let with = check_on_block(&frames, &outs, 10.5, 10);
+    let with = check_on_block(&frames, &outs, 10.5, 30);
     assert!(
         with >= 20,
         "only {with} of 25 steps after the warm-up have traces"
@@ -155,6 +157,41 @@ fn window_mode_and_variant_a_follow_the_block() {
     .unwrap();
     assert_eq!(q.config().mode, TrackerMode::Window);
     assert_eq!(run(&mut q, &frames), outs);
+}
+
+#[test]
+fn the_buffer_sets_the_trace_length() {
+    // A trace runs through the buffer: 15 and 30 frames give different traces (with TraceVLA's
+    // 10-position window they were the same for any buffer of 10 or more).
+    let frames = demo(24);
+    let traces = |buffer: usize, window: Option<usize>| {
+        let mut cfg = config(TrackerMode::Streaming, buffer, DepthVariant::C);
+        cfg.select.window = window;
+        let mut p = SpatialTraces::new(cfg, LkConfig::default()).unwrap();
+        let outs = run(&mut p, &frames);
+        outs.into_iter().map(|o| o.traces).collect::<Vec<_>>()
+    };
+    let (b15, b30) = (traces(15, None), traces(30, None));
+    let lengths = |t: &[Vec<st_traces::Trace>]| -> Vec<usize> {
+        t.iter()
+            .map(|s| s.first().map_or(0, |tr| tr.points.len()))
+            .collect()
+    };
+    let (l15, l30) = (lengths(&b15), lengths(&b30));
+    assert!(l15.iter().all(|&n| n == 0 || n <= 15), "{l15:?}");
+    assert!(l30.iter().any(|&n| n > 15), "{l30:?}");
+    assert_ne!(b15, b30);
+    // The positions drawn (track ids and buffer offsets differ with the buffer).
+    let drawn = |t: Vec<Vec<st_traces::Trace>>| -> Vec<Vec<Vec<[f32; 2]>>> {
+        t.into_iter()
+            .map(|s| s.into_iter().map(|tr| tr.points).collect())
+            .collect()
+    };
+    assert_eq!(
+        drawn(traces(15, Some(10))),
+        drawn(traces(30, Some(10))),
+        "a 10-position window hides the buffer length"
+    );
 }
 
 #[test]

@@ -56,8 +56,8 @@ fn drops_leaving_invisible_and_inactive_then_samples_k() {
     assert_eq!(ids, sorted, "distinct, in increasing track order");
     assert!(ids.iter().all(|&i| i < 10), "{ids:?}");
     for tr in &s.traces {
-        assert_eq!(tr.first_frame, 2, "the last 10 of 12 positions");
-        assert_eq!(tr.points, t.points[tr.track][2..].to_vec());
+        assert_eq!(tr.first_frame, 0, "all 12 buffered positions");
+        assert_eq!(tr.points, t.points[tr.track]);
         assert!((tr.mean_displacement - 2.0).abs() < 1e-6);
     }
 }
@@ -145,7 +145,7 @@ fn window_and_activity_span() {
     t.visible[1][0] = false;
     let window = SelectConfig {
         num_traces: 1,
-        window: 10,
+        window: Some(10),
         ..SelectConfig::default()
     };
     let s = select_traces(&t, W, H, 9, &window).unwrap();
@@ -164,7 +164,7 @@ fn window_and_activity_span() {
     // Window longer than the tracks: all positions are kept.
     let long = SelectConfig {
         num_traces: 1,
-        window: 50,
+        window: Some(50),
         warmup_steps: 0,
         ..SelectConfig::default()
     };
@@ -175,6 +175,78 @@ fn window_and_activity_span() {
     assert_eq!(s.traces.len(), 1);
     assert_eq!(s.traces[0].first_frame, 0);
     assert_eq!(s.traces[0].points.len(), 4);
+    // Without a window (the default) a trace runs through the whole buffer; with one it keeps
+    // the latest positions.
+    let mut moving = Tracks::default();
+    push(&mut moving, line([1.0, 1.0], [2.0, 0.0], n));
+    push(&mut moving, line([1.0, 9.0], [2.0, 0.0], n));
+    let whole = SelectConfig {
+        num_traces: 1,
+        warmup_steps: 0,
+        ..SelectConfig::default()
+    };
+    let s = select_traces(&moving, W, H, 0, &whole).unwrap();
+    assert_eq!((s.traces[0].first_frame, s.traces[0].points.len()), (0, n));
+    let last10 = SelectConfig {
+        window: Some(10),
+        ..whole
+    };
+    let s = select_traces(&moving, W, H, 0, &last10).unwrap();
+    assert_eq!(
+        (s.traces[0].first_frame, s.traces[0].points.len()),
+        (10, 10)
+    );
+}
+
+#[test]
+fn a_trace_starts_where_its_point_was_last_picked_up() {
+    // 20 frames, three moving tracks: 0 is followed throughout, 1 is lost at frame 5 (so its
+    // trace is frames 6..20), 2 leaves the image at frame 15 (a run of 4 < 10 positions: dropped).
+    let n = 20;
+    let mut t = Tracks::default();
+    for y in [5.0, 20.0, 40.0] {
+        push(&mut t, line([5.0, y], [2.0, 0.0], n));
+    }
+    t.visible[1][5] = false;
+    t.points[2][15] = [-3.0, 40.0];
+    let cfg = SelectConfig {
+        num_traces: 1,
+        warmup_steps: 0,
+        ..SelectConfig::default()
+    };
+    let s = select_traces(&t, W, H, 0, &cfg).unwrap();
+    assert_eq!((s.eligible, s.active), (2, 2));
+    let mut firsts = Vec::new();
+    for seed in 0..16 {
+        let s = select_traces(
+            &t,
+            W,
+            H,
+            0,
+            &SelectConfig {
+                seed,
+                ..cfg.clone()
+            },
+        )
+        .unwrap();
+        let tr = &s.traces[0];
+        assert_eq!(tr.points, t.points[tr.track][tr.first_frame..]);
+        firsts.push((tr.track, tr.first_frame));
+    }
+    firsts.sort_unstable();
+    firsts.dedup();
+    assert_eq!(firsts, [(0, 0), (1, 6)]);
+    // A higher minimum drops the shorter run; TraceVLA's rule (window 10) keeps both.
+    let strict = SelectConfig {
+        min_positions: 15,
+        ..cfg.clone()
+    };
+    assert_eq!(select_traces(&t, W, H, 0, &strict).unwrap().eligible, 1);
+    let tracevla = SelectConfig {
+        window: Some(10),
+        ..cfg
+    };
+    assert_eq!(select_traces(&t, W, H, 0, &tracevla).unwrap().eligible, 2);
 }
 
 #[test]
@@ -210,11 +282,17 @@ fn bad_input_and_config() {
     let e = select_traces(&t, W, H, 7, &SelectConfig::default()).unwrap_err();
     assert!(e.to_string().contains("track 3"), "{e}");
     let bad = SelectConfig {
-        window: 1,
+        window: Some(1),
         ..SelectConfig::default()
     };
     let e = select_traces(&scene(10), W, H, 7, &bad).unwrap_err();
     assert!(e.to_string().contains("window"), "{e}");
+    let bad = SelectConfig {
+        min_positions: 1,
+        ..SelectConfig::default()
+    };
+    let e = select_traces(&scene(10), W, H, 7, &bad).unwrap_err();
+    assert!(e.to_string().contains("min_positions"), "{e}");
     let s = select_traces(&Tracks::default(), W, H, 7, &SelectConfig::default()).unwrap();
     assert_eq!(s.no_trace, Some(NoTrace::TooFewFrames));
 }
@@ -224,8 +302,14 @@ fn config_serde_has_the_spec_defaults() {
     let c: SelectConfig = serde_json::from_str("{}").unwrap();
     assert_eq!(c, SelectConfig::default());
     assert_eq!(
-        (c.num_traces, c.window, c.active_threshold, c.warmup_steps),
-        (5, 10, 1.0, 5)
+        (
+            c.num_traces,
+            c.window,
+            c.min_positions,
+            c.active_threshold,
+            c.warmup_steps
+        ),
+        (5, None, 10, 1.0, 5)
     );
     assert_eq!(c.activity_span, ActivitySpan::Window);
     let c: SelectConfig =

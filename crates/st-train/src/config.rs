@@ -117,6 +117,8 @@ pub struct TrainConfig {
     pub traces: Traces,
     /// Observation buffer of the trace pipeline.
     pub buffer: usize,
+    /// Latest positions kept per trace; `None` runs each trace through the whole buffer.
+    pub trace_window: Option<usize>,
     /// Full training or LoRA.
     pub mode: TrainMode,
     /// LoRA settings (used with [`TrainMode::Lora`]).
@@ -195,6 +197,7 @@ impl Default for TrainConfig {
             val_episodes: 0,
             traces: Traces::C,
             buffer: 30,
+            trace_window: None,
             mode: TrainMode::Full,
             lora: LoraSettings::default(),
             lr: 5e-5,

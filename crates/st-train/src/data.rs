@@ -191,6 +191,7 @@ fn samples_of(
         Traces::TraceVla => sc.overlay = true,
     }
     sc.traces.buffer = cfg.buffer;
+    sc.traces.select.window = cfg.trace_window;
     sc.cache_dir.clone_from(&cfg.trace_cache);
     SampleIter::new(store, episodes.to_vec(), sc)?
         .map(|s| s.map_err(TrainError::from))

@@ -100,6 +100,13 @@ fn scripted_eval_reports_resumes_and_parallelises() {
     // Other settings in the same folder are refused, naming the file.
     let (ok, _, err) = stvla(&[&base[..], &["--seed", "3", "--out", a_s]].concat());
     assert!(!ok && err.contains("run.json"), "{err}");
+
+    // A grid that is not a checkpoint is named.
+    let (ok, _, err) = stvla(&[&base[..], &["--quantize", "/nonexistent", "--out", a_s]].concat());
+    assert!(
+        !ok && err.contains("--quantize /nonexistent") && err.contains("processor_config.json"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -122,7 +129,10 @@ fn checkpoint_eval_writes_videos_and_sweeps_combine() {
         format!(
             "out = {out:?}\ntasks = \"carrot\"\nepisodes = \"0\"\nvideo_width = 160\n\
              [[run]]\nlabel = \"tiny C/15\"\npolicy = {ck:?}\ntraces = \"c\"\nbuffer = 15\n\
-             [[run]]\nlabel = \"scripted\"\npolicy = \"scripted\"\n",
+             trace_window = 10\n\
+             [[run]]\nlabel = \"scripted\"\npolicy = \"scripted\"\n\
+             [[run]]\nlabel = \"scripted on the tiny grid\"\npolicy = \"scripted\"\n\
+             quantize = {ck:?}\n",
             out = out.to_str().unwrap(),
             ck = ck.to_str().unwrap()
         ),
@@ -146,7 +156,13 @@ fn checkpoint_eval_writes_videos_and_sweeps_combine() {
             .unwrap();
     assert_eq!(run["traces"], "c");
     assert_eq!(run["buffer"], 15);
+    assert_eq!(run["trace_window"], 10);
     assert_eq!(run["tracker"], "lk");
+    let quantized: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("03_scripted_on_the_tiny_grid/run.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(quantized["quantize"], ck.to_str().unwrap());
     assert!(out.join("chart.png").is_file() && out.join("sweep_info.json").is_file());
 
     // A run naming an unknown tracker is refused, with the run named.

@@ -71,13 +71,17 @@ fn demo_writes_every_output_and_is_deterministic() {
         io::load_depth_mm(&a.join("depth_mm/0000.png")).unwrap(),
         io::load_depth_mm(&a.join("input/depth/0000.png")).unwrap()
     );
-    // A later step with traces: K = 5 traces of 10 positions, and the traced depth differs.
+    // A later step with traces: K = 5 traces, each through the buffer from where its point was
+    // picked up (10 to 16 positions) to the current frame, and the traced depth differs.
     let s15: serde_json::Value =
         serde_json::from_slice(&std::fs::read(a.join("traces/0015.json")).unwrap()).unwrap();
     let traces = s15["traces"].as_array().unwrap();
     assert_eq!(traces.len(), 5, "{s15}");
-    assert_eq!(traces[0]["points"].as_array().unwrap().len(), 10);
-    assert_eq!(traces[0]["frames"][9], 15);
+    for t in traces {
+        let n = t["points"].as_array().unwrap().len();
+        assert!((10..=16).contains(&n), "{t}");
+        assert_eq!(t["frames"][n - 1], 15, "{t}");
+    }
     assert_ne!(
         io::load_depth_mm(&a.join("depth_mm/0015.png")).unwrap(),
         io::load_depth_mm(&a.join("input/depth/0015.png")).unwrap()

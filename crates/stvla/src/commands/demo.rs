@@ -50,11 +50,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         stvla: StVlaArgs {
             traces: TraceInput::C,
             buffer: 30,
+            trace_window: None,
             no_ensemble: false,
             unnorm_key: None,
             depth: st_policy::DepthSource::Observation,
             seed: 0,
             tracker: a.tracker.clone(),
+            quantize: None,
         },
         tasks: "all".into(),
         episodes: a.episode.to_string(),

@@ -31,8 +31,8 @@ enum Cmd {
     Sweep {
         /// The sweep file: top-level `out`, `tasks`, `episodes`, `seed`, `jobs`, `video_width`,
         /// `width`, `height`, `assets` and `[[run]]` tables with `label`, `policy`, `traces`,
-        /// `buffer`, `no_ensemble`, `unnorm_key`, `depth` (observation or zoe), `tracker` (lk or
-        /// cotracker3) with `tracker_weights` and `tracker_resolution`.
+        /// `buffer`, `trace_window`, `no_ensemble`, `unnorm_key`, `depth` (observation or zoe), `tracker` (lk or
+        /// cotracker3) with `tracker_weights` and `tracker_resolution`, `quantize`.
         config: PathBuf,
     },
 }
@@ -142,9 +142,15 @@ pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
     if let PolicySource::Checkpoint(_) = source {
         run["traces"] = stvla.traces.name().into();
         run["buffer"] = stvla.buffer.into();
+        if let Some(w) = stvla.trace_window {
+            run["trace_window"] = w.into();
+        }
         run["ensemble"] = (!stvla.no_ensemble).into();
         run["depth"] = stvla.depth.name().into();
         run["tracker"] = stvla.tracker.describe();
+    }
+    if let Some(q) = &stvla.quantize {
+        run["quantize"] = q.display().to_string().into();
     }
     stvla.seed = s.seed;
     if let Some(l) = &s.label {
@@ -229,6 +235,8 @@ struct SweepRun {
     traces: String,
     #[serde(default = "thirty")]
     buffer: usize,
+    /// Latest positions kept per trace (default: the whole buffer).
+    trace_window: Option<usize>,
     #[serde(default)]
     no_ensemble: bool,
     unnorm_key: Option<String>,
@@ -240,6 +248,8 @@ struct SweepRun {
     tracker_weights: Option<PathBuf>,
     /// CoTracker3 model resolution `HxW`.
     tracker_resolution: Option<String>,
+    /// A checkpoint whose action grid quantises the policy's actions.
+    quantize: Option<PathBuf>,
 }
 
 fn all() -> String {
@@ -304,6 +314,7 @@ fn sweep(config: &Path) -> anyhow::Result<()> {
             stvla: StVlaArgs {
                 traces,
                 buffer: r.buffer,
+                trace_window: r.trace_window,
                 no_ensemble: r.no_ensemble,
                 unnorm_key: r.unnorm_key.clone(),
                 depth: match &r.depth {
@@ -319,6 +330,7 @@ fn sweep(config: &Path) -> anyhow::Result<()> {
                     r.tracker_resolution.as_deref(),
                 )
                 .with_context(|| format!("{}: run {} ({})", config.display(), i + 1, r.label))?,
+                quantize: r.quantize.clone(),
             },
             tasks: file.tasks.clone(),
             episodes: file.episodes.clone(),

@@ -6,8 +6,8 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use st_policy::{
-    DepthSource, Policy, PolicyFactory, ReplayPolicy, ScriptedPolicy, StVlaConfig, StVlaModel,
-    StVlaPolicy, TraceInput,
+    ActionGrid, DepthSource, Policy, PolicyFactory, QuantizedPolicy, ReplayPolicy, ScriptedPolicy,
+    StVlaConfig, StVlaModel, StVlaPolicy, TraceInput,
 };
 use st_serve::client::RemotePolicy;
 
@@ -21,6 +21,10 @@ pub struct StVlaArgs {
     /// Frames in the observation buffer (the paper: 30; 7 and 15 in its ablation).
     #[arg(long, default_value_t = 30)]
     pub buffer: usize,
+    /// Keep only the latest N positions of each trace (TraceVLA's overlay: 10); by default a
+    /// trace runs through the whole buffer.
+    #[arg(long)]
+    pub trace_window: Option<usize>,
     /// Return the whole predicted chunk instead of SimplerEnv's ensembled single action.
     #[arg(long)]
     pub no_ensemble: bool,
@@ -39,6 +43,11 @@ pub struct StVlaArgs {
     /// The point tracker of the Spatial Traces.
     #[command(flatten)]
     pub tracker: super::tracker::TrackerArgs,
+    /// Pass every action of the policy (any kind) through this checkpoint's action grid: its
+    /// statistics and bins, as its model's own predictions are. With `--policy scripted` this
+    /// measures the success the grid allows.
+    #[arg(long, value_name = "CHECKPOINT")]
+    pub quantize: Option<PathBuf>,
 }
 
 fn parse_traces(s: &str) -> Result<TraceInput, String> {
@@ -60,6 +69,7 @@ impl StVlaArgs {
             ..StVlaConfig::default()
         };
         cfg.pipeline.buffer = self.buffer;
+        cfg.pipeline.select.window = self.trace_window;
         cfg.pipeline.select.seed = self.seed;
         cfg.tracker = self.tracker.cotracker()?;
         Ok(cfg)
@@ -133,8 +143,21 @@ impl PolicySource {
         }
     }
 
-    /// A factory of fresh policies (a checkpoint is loaded once and shared).
+    /// A factory of fresh policies (a checkpoint is loaded once and shared), quantised by
+    /// `st.quantize`'s grid when it is set.
     pub fn factory(&self, st: &StVlaArgs) -> anyhow::Result<PolicyFactory> {
+        let plain = self.plain_factory(st)?;
+        let Some(dir) = &st.quantize else {
+            return Ok(plain);
+        };
+        let grid = ActionGrid::from_checkpoint(dir, st.unnorm_key.as_deref())
+            .with_context(|| format!("--quantize {}", dir.display()))?;
+        Ok(Arc::new(move || {
+            Ok(Box::new(QuantizedPolicy::new(plain()?, grid.clone())) as Box<dyn Policy>)
+        }))
+    }
+
+    fn plain_factory(&self, st: &StVlaArgs) -> anyhow::Result<PolicyFactory> {
         Ok(match self {
             Self::Scripted => Arc::new(|| Ok(Box::new(ScriptedPolicy::new()) as Box<dyn Policy>)),
             Self::Replay { actions, horizon } => {

@@ -71,16 +71,20 @@ pub struct Args {
     /// Traces per step, K.
     #[arg(long, default_value_t = 5)]
     pub num_traces: usize,
-    /// Positions per drawn trace.
+    /// Positions per drawn trace: the latest N (TraceVLA's overlay: 10); by default every
+    /// buffered position.
+    #[arg(long)]
+    pub window: Option<usize>,
+    /// The fewest positions a trace may have (a point followed for fewer frames is dropped).
     #[arg(long, default_value_t = 10)]
-    pub window: usize,
+    pub min_positions: usize,
     /// Steps without traces at the start.
     #[arg(long, default_value_t = 5)]
     pub warmup: usize,
     /// Active-track threshold: mean per-step L1 displacement, pixels.
     #[arg(long, default_value_t = 1.0)]
     pub active_threshold: f32,
-    /// Measure activity over the drawn window or the whole buffer (TraceVLA).
+    /// Measure activity over the drawn positions (window) or the whole buffer (TraceVLA).
     #[arg(long, default_value = "window", value_parser = parse_span)]
     pub activity_span: ActivitySpan,
     /// Seed of the trace sampling.
@@ -300,6 +304,7 @@ pub fn run(args: Args) -> Result<()> {
         select: SelectConfig {
             num_traces: args.num_traces,
             window: args.window,
+            min_positions: args.min_positions,
             active_threshold: args.active_threshold,
             warmup_steps: args.warmup,
             activity_span: args.activity_span,

@@ -80,6 +80,10 @@ struct RunArgs {
     /// Observation buffer of the trace pipeline (frames).
     #[arg(long, default_value_t = 30)]
     buffer: usize,
+    /// Keep only the latest N positions of each trace (TraceVLA's overlay: 10); by default a
+    /// trace runs through the whole buffer.
+    #[arg(long)]
+    trace_window: Option<usize>,
     /// What to train: full or lora (default: lora with --base, full with --preset).
     #[arg(long)]
     mode: Option<String>,
@@ -222,6 +226,7 @@ impl RunArgs {
             val_episodes: self.val_episodes,
             traces,
             buffer: self.buffer,
+            trace_window: self.trace_window,
             mode,
             lora: LoraSettings {
                 r: self.lora_rank,
