@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
-# The paper's experiment in our simulator (EXPERIMENTS.md, section 3), end to end:
+# The paper's experiment in our simulator (EXPERIMENTS.md, sections 3-5), end to end:
 #   1. scripted demonstrations: the clean expert, then DART-style noisy passes (successes only);
 #   2. the base: the `small` preset trained from scratch on them without traces (our stand-in for
 #      the pre-trained SpatialVLA; its action grids fitted to the targets);
 #   3. LoRA fine-tuning on 52 of them, without traces, with traces C/30 and TraceVLA-style, as the
 #      paper does (statistics recomputed from the 52, as SpatialVLA does), and without traces and
 #      with C/30 again keeping the base's statistics (--stats base), and each ablation setting
-#      (C/15, C/7, A/30, A/15) fine-tuned on its own the same way;
-#   4. `stvla eval sweep` over every row of the paper's tables.
+#      (C/15, C/7, A/30, A/15) and the TraceVLA-style baseline fine-tuned on its own the same way;
+#   4. `stvla eval sweep` over every row of the paper's tables, and the scripted expert through
+#      the base's action grid (what the grid alone allows).
 # Usage: tools/experiments/paper.sh [EXP_DIR] (default exp/); STVLA=path/to/stvla (default: the
 # release build, built first). Each stage is skipped when its output exists, so a stopped run
 # continues where it was (training itself resumes with `stvla train resume RUN`).
@@ -17,7 +18,7 @@ if [ -z "${STVLA:-}" ]; then
   cargo build --release -p stvla
   STVLA=target/release/stvla
 fi
-EPISODES=${EVAL_EPISODES:-0..4}
+EPISODES=${EVAL_EPISODES:-0..8}
 mkdir -p "$EXP"
 S=(--width 320 --height 240)
 
@@ -50,6 +51,8 @@ for vb in "c 15" "c 7" "a 30" "a 15"; do
   train "run_bs_$1$2" "ck_bs_$1$2" "${FT[@]}" --stats base --traces "$1" --buffer "$2" \
     --trace-cache "$EXP/trcache"
 done
+train run_bs_tracevla ck_bs_tracevla "${FT[@]}" --stats base --traces tracevla --buffer 30 \
+  --trace-cache "$EXP/trcache"
 
 cat > "$EXP/sweep.toml" <<TOML
 out = "$EXP/sweep"
@@ -73,9 +76,32 @@ traces = "c"
 buffer = 30
 
 [[run]]
+label = "Base + traces C/15 (zero-shot)"
+policy = "$EXP/ck_base"
+traces = "c"
+buffer = 15
+
+[[run]]
+label = "Base + traces C/7 (zero-shot)"
+policy = "$EXP/ck_base"
+traces = "c"
+buffer = 7
+
+[[run]]
+label = "Base + traces A/30 (zero-shot)"
+policy = "$EXP/ck_base"
+traces = "a"
+buffer = 30
+
+[[run]]
 label = "Base, TraceVLA-style (zero-shot)"
 policy = "$EXP/ck_base"
 traces = "tracevla"
+
+[[run]]
+label = "Scripted expert through the base's action grid"
+policy = "scripted"
+quantize = "$EXP/ck_base"
 
 [[run]]
 label = "Fine-tuned, no traces"
@@ -122,6 +148,12 @@ label = "ST-VLA A/15, own fine-tune, base statistics"
 policy = "$EXP/ck_bs_a15"
 traces = "a"
 buffer = 15
+
+[[run]]
+label = "Fine-tuned TraceVLA-style, base statistics"
+policy = "$EXP/ck_bs_tracevla"
+traces = "tracevla"
+buffer = 30
 
 [[run]]
 label = "ST-VLA C/30"
