@@ -283,6 +283,11 @@ impl TrainConfig {
                 self.buffer
             ));
         }
+        if let Some(w) = self.trace_window.filter(|&w| w < 2) {
+            return bad(format!(
+                "trace_window must be at least 2 positions, got {w}"
+            ));
+        }
         if self.mode == TrainMode::Lora {
             self.lora_config().validate()?;
         }

@@ -233,6 +233,11 @@ fn bad_train_arguments_are_named() {
     );
     let (ok, _, err) = stvla(&[&base[..], &["--depth", "lidar"]].concat());
     assert!(!ok && err.contains("expected zoe or observation"), "{err}");
+    let (ok, _, err) = stvla(&[&base[..], &["--trace-window", "1"]].concat());
+    assert!(
+        !ok && err.contains("trace_window must be at least 2"),
+        "{err}"
+    );
     let (ok, _, err) = stvla(&[&base[..], &["--grids", "wide"]].concat());
     assert!(!ok && err.contains("expected fit or uniform"), "{err}");
     let (ok, _, err) = stvla(&[

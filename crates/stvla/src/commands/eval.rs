@@ -31,8 +31,9 @@ enum Cmd {
     Sweep {
         /// The sweep file: top-level `out`, `tasks`, `episodes`, `seed`, `jobs`, `video_width`,
         /// `width`, `height`, `assets` and `[[run]]` tables with `label`, `policy`, `traces`,
-        /// `buffer`, `trace_window`, `no_ensemble`, `unnorm_key`, `depth` (observation or zoe), `tracker` (lk or
-        /// cotracker3) with `tracker_weights` and `tracker_resolution`, `quantize`.
+        /// `buffer`, `trace_window`, `no_ensemble`, `unnorm_key`, `depth` (observation or zoe),
+        /// `tracker` (lk or cotracker3) with `tracker_weights` and `tracker_resolution`, and
+        /// `quantize`.
         config: PathBuf,
     },
 }
