@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 use st_core::DepthSource;
+use st_data::targets::TargetConfig;
 
 use crate::error::{Result, TrainError};
 
@@ -69,6 +70,46 @@ impl std::str::FromStr for Traces {
             "tracevla" => Ok(Self::TraceVla),
             other => Err(TrainError::Config(format!(
                 "traces `{other}`: expected none, a, b, c or tracevla"
+            ))),
+        }
+    }
+}
+
+/// What the action targets are.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetKind {
+    /// SpatialVLA's Bridge targets: the achieved state deltas `s[t+1] - s[t]` (the default).
+    #[default]
+    StateDeltas,
+    /// The recorded (commanded) actions. For DART-style episodes, whose executed motion carries
+    /// the injected noise, these are the clean labels; the state deltas are not.
+    Actions,
+}
+
+impl TargetKind {
+    /// The `st-data` transform: both drop the first step and binarise the gripper.
+    #[must_use]
+    pub fn config(self) -> TargetConfig {
+        match self {
+            Self::StateDeltas => TargetConfig::spatialvla(),
+            Self::Actions => TargetConfig {
+                state_deltas: false,
+                drop_last: false,
+                ..TargetConfig::spatialvla()
+            },
+        }
+    }
+}
+
+impl std::str::FromStr for TargetKind {
+    type Err = TrainError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "state-deltas" => Ok(Self::StateDeltas),
+            "actions" => Ok(Self::Actions),
+            other => Err(TrainError::Config(format!(
+                "targets `{other}`: expected state-deltas or actions"
             ))),
         }
     }
@@ -175,6 +216,9 @@ pub struct TrainConfig {
     /// targets to other bins than the base learned. Only with `base`.
     #[serde(default)]
     pub base_stats: bool,
+    /// What the action targets are.
+    #[serde(default)]
+    pub targets: TargetKind,
 }
 
 /// CoTracker3 as the trace model of a run.
@@ -221,6 +265,7 @@ impl Default for TrainConfig {
             cotracker: None,
             fit_grids: false,
             base_stats: false,
+            targets: TargetKind::StateDeltas,
         }
     }
 }

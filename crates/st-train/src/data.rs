@@ -181,6 +181,7 @@ fn samples_of(
     let mut sc = SampleConfig {
         depth: sources.depth.clone(),
         tracker: sources.tracker.clone(),
+        targets: cfg.targets.config(),
         ..SampleConfig::default()
     };
     match cfg.traces {

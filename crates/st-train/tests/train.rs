@@ -443,3 +443,41 @@ fn tracevla_style_examples_carry_two_images_and_train() {
     let summary = t.train(RunOptions::default()).unwrap();
     assert!(summary.history.iter().all(|m| m.loss.is_finite()));
 }
+
+/// Recorded actions as the targets (`targets = actions`): only the first step is dropped, so each
+/// episode gives one more example than with state deltas, and each example's target is the
+/// recorded action of its own frame, normalised (the synthetic store records the state as the
+/// action, so the two kinds differ everywhere).
+#[test]
+fn recorded_actions_can_be_the_targets() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("store");
+    synthetic_store(&data, 2, 8);
+    let deltas = Trainer::create(tiny_config(&data), &dir.path().join("d")).unwrap();
+    let cfg = st_train::TrainConfig {
+        targets: st_train::config::TargetKind::Actions,
+        ..tiny_config(&data)
+    };
+    let acts = Trainer::create(cfg, &dir.path().join("a")).unwrap();
+    assert_eq!(acts.data.train.len(), deltas.data.train.len() + 2);
+    let store = st_data::store::EpisodeStore::open(&data).unwrap();
+    let s = &acts.data.stats.action;
+    let mut checked = 0;
+    for e in &acts.data.train {
+        assert!(e.step >= 1, "the first step is dropped");
+        let recorded = store.read_episode(e.episode).unwrap().actions()[e.step];
+        for d in 0..6 {
+            let (lo, hi) = (s.q01[d], s.q99[d]);
+            let v = f64::from(recorded[d]);
+            let want = (2.0 * (v - lo) / (hi - lo + 1e-8) - 1.0).clamp(-1.0, 1.0);
+            assert!((e.actions[0][d] - want).abs() < 1e-6, "{e:?} dim {d}");
+            checked += 1;
+        }
+        assert_eq!(e.actions[0][6], f64::from(recorded[6]), "the gripper");
+    }
+    assert!(checked > 0);
+    assert_ne!(
+        deltas.data.stats.action.q99, acts.data.stats.action.q99,
+        "state deltas are other targets"
+    );
+}

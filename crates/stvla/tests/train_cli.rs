@@ -238,6 +238,11 @@ fn bad_train_arguments_are_named() {
         !ok && err.contains("trace_window must be at least 2"),
         "{err}"
     );
+    let (ok, _, err) = stvla(&[&base[..], &["--targets", "deltas"]].concat());
+    assert!(
+        !ok && err.contains("expected state-deltas or actions"),
+        "{err}"
+    );
     let (ok, _, err) = stvla(&[&base[..], &["--grids", "wide"]].concat());
     assert!(!ok && err.contains("expected fit or uniform"), "{err}");
     let (ok, _, err) = stvla(&[

@@ -63,6 +63,11 @@ struct RunArgs {
     /// base learned).
     #[arg(long, default_value = "data")]
     stats: String,
+    /// Action targets: state-deltas (the achieved motion s[t+1] - s[t], SpatialVLA's Bridge
+    /// targets) or actions (the recorded commanded actions: the clean labels of DART-style
+    /// episodes, whose executed motion carries the injected noise).
+    #[arg(long, default_value = "state-deltas")]
+    targets: String,
     /// Episode store (`stvla sim record`, `stvla data export`) or a Bridge RLDS dataset folder
     /// (converted once into RUN/rlds_store; it has no depth, so add --depth zoe).
     #[arg(long)]
@@ -255,6 +260,7 @@ impl RunArgs {
             cotracker,
             fit_grids,
             base_stats,
+            targets: self.targets.parse()?,
         })
     }
 }
