@@ -466,9 +466,9 @@ fn recorded_actions_can_be_the_targets() {
     for e in &acts.data.train {
         assert!(e.step >= 1, "the first step is dropped");
         let recorded = store.read_episode(e.episode).unwrap().actions()[e.step];
-        for d in 0..6 {
+        for (d, &r) in recorded.iter().enumerate().take(6) {
             let (lo, hi) = (s.q01[d], s.q99[d]);
-            let v = f64::from(recorded[d]);
+            let v = f64::from(r);
             let want = (2.0 * (v - lo) / (hi - lo + 1e-8) - 1.0).clamp(-1.0, 1.0);
             assert!((e.actions[0][d] - want).abs() < 1e-6, "{e:?} dim {d}");
             checked += 1;
