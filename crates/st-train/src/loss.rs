@@ -250,22 +250,62 @@ pub fn batch_loss(
     Ok((loss, predicted))
 }
 
+/// How good one prediction is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PredictionQuality {
+    /// Action ids predicted right (of the chunk's `3 * chunk`).
+    pub correct: usize,
+    /// Ids of the first action (its translation, rotation and gripper) predicted right, of 3.
+    pub first_correct: usize,
+    /// Mean absolute error of the decoded actions, normalised units.
+    pub l1: f64,
+}
+
+/// Ids of `predicted` equal to `target` at the same position: in all, and among the first 3 (the
+/// first action).
+fn ids_right(predicted: &[u32], target: &[u32]) -> (usize, usize) {
+    let right = |n: usize| {
+        predicted
+            .iter()
+            .zip(target)
+            .take(n)
+            .filter(|(a, b)| a == b)
+            .count()
+    };
+    (right(usize::MAX), right(3))
+}
+
 /// Token accuracy and mean absolute action error (normalised units) of a prediction.
 pub fn prediction_quality(
     ex: &Example,
     predicted: &[u32],
     tables: &SlotTables,
-) -> Result<(usize, f64)> {
-    let correct = predicted
-        .iter()
-        .zip(&ex.action_ids)
-        .filter(|(a, b)| a == b)
-        .count();
+) -> Result<PredictionQuality> {
+    let (correct, first_correct) = ids_right(predicted, &ex.action_ids);
     let chunk = ex.actions.len();
     let dec = tables.tokenizer().decode_chunk(predicted, chunk)?;
     let mut err = 0.0;
     for (p, t) in dec.actions.iter().zip(&ex.actions) {
         err += p.iter().zip(t).map(|(a, b)| (a - b).abs()).sum::<f64>();
     }
-    Ok((correct, err / (7 * chunk) as f64))
+    Ok(PredictionQuality {
+        correct,
+        first_correct,
+        l1: err / (7 * chunk) as f64,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ids_right;
+
+    #[test]
+    fn the_first_action_is_counted_apart() {
+        // A wrong gripper id in the first action, the later actions copied right.
+        let target = [10, 20, 31, 10, 20, 31];
+        let predicted = [10, 20, 30, 10, 20, 31];
+        assert_eq!(ids_right(&predicted, &target), (5, 2));
+        assert_eq!(ids_right(&target, &target), (6, 3));
+        assert_eq!(ids_right(&[], &target), (0, 0));
+    }
 }

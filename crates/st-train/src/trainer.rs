@@ -7,7 +7,7 @@
 //!   base/                  the random base checkpoint (preset runs only)
 //!   metrics.jsonl          one object per logged step: step, epoch, loss, lr, samples_per_s, grad_norm
 //!   val_metrics.jsonl      one object per validation (step 0: untrained, then every epoch):
-//!                          step, epoch, loss, token_accuracy, action_l1
+//!                          step, epoch, loss, token_accuracy, first_action_accuracy, action_l1
 //!   loss.png               the loss curve
 //!   checkpoints/step-NNNNNNNN/   trainable tensors (model.safetensors, or the adapter files),
 //!                                optimizer.safetensors, state.json
@@ -68,6 +68,12 @@ pub struct ValMetrics {
     pub loss: f64,
     /// Fraction of the 12 action ids predicted right (teacher forcing, greedy).
     pub token_accuracy: f64,
+    /// Fraction of the first action's 3 ids predicted right (teacher forcing: its translation id
+    /// from the prompt alone). Lower than `token_accuracy` when the chunk's later actions repeat
+    /// the first, which teacher forcing lets a model copy; the first action is what a policy
+    /// executes.
+    #[serde(default)]
+    pub first_action_accuracy: f64,
     /// Mean absolute error of the decoded actions, normalised units.
     pub action_l1: f64,
     /// Examples evaluated.
@@ -513,7 +519,8 @@ impl Trainer {
     /// Evaluates `examples` (no updates): mean loss, token accuracy, action error.
     pub fn evaluate(&self, examples: &[crate::data::Example]) -> Result<ValMetrics> {
         self.model.set_training(false);
-        let (mut loss, mut correct, mut tokens, mut l1) = (0f64, 0usize, 0usize, 0f64);
+        let (mut loss, mut correct, mut first, mut tokens, mut l1) =
+            (0f64, 0usize, 0usize, 0usize, 0f64);
         for ex in examples {
             let out = example_loss(
                 &self.model.model,
@@ -523,10 +530,11 @@ impl Trainer {
                 &self.tables,
             )?;
             loss += f64::from(out.loss.to_scalar::<f32>()?);
-            let (c, e) = prediction_quality(ex, &out.predicted, &self.tables)?;
-            correct += c;
+            let q = prediction_quality(ex, &out.predicted, &self.tables)?;
+            correct += q.correct;
+            first += q.first_correct;
             tokens += ex.action_ids.len();
-            l1 += e;
+            l1 += q.l1;
         }
         let n = examples.len().max(1) as f64;
         let spe = self.steps_per_epoch().max(1);
@@ -535,6 +543,7 @@ impl Trainer {
             epoch: self.step.saturating_sub(1) / spe,
             loss: loss / n,
             token_accuracy: correct as f64 / tokens.max(1) as f64,
+            first_action_accuracy: first as f64 / (3 * examples.len()).max(1) as f64,
             action_l1: l1 / n,
             examples: examples.len(),
         })

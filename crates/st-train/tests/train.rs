@@ -120,6 +120,8 @@ fn a_tiny_model_overfits_one_episode() {
     // Teacher-forced accuracy on the training episode itself is now high.
     let v = t.evaluate(&t.data.train.clone()).unwrap();
     assert!(v.token_accuracy > 0.5, "{v:?}");
+    assert!(v.first_action_accuracy > 0.5, "{v:?}");
+    assert!((0.0..=1.0).contains(&v.first_action_accuracy));
 }
 
 #[test]

@@ -281,8 +281,9 @@ fn report(t: &Trainer, s: &st_train::trainer::TrainSummary) {
     );
     if let Some(v) = &s.last_val {
         println!(
-            "validation ({} samples): loss {:.4}, token accuracy {:.3}, action L1 {:.4}",
-            v.examples, v.loss, v.token_accuracy, v.action_l1
+            "validation ({} samples): loss {:.4}, token accuracy {:.3} (first action {:.3}), \
+             action L1 {:.4}",
+            v.examples, v.loss, v.token_accuracy, v.first_action_accuracy, v.action_l1
         );
     }
     println!("run: {}", t.run.display());
