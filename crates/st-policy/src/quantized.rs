@@ -96,9 +96,12 @@ mod tests {
     use super::*;
     use crate::ReplayPolicy;
 
+    fn default_checkpoint() -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../checkpoints/default")
+    }
+
     fn default_grid() -> ActionGrid {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../checkpoints/default");
-        ActionGrid::from_checkpoint(&dir, None).unwrap()
+        ActionGrid::from_checkpoint(&default_checkpoint(), None).unwrap()
     }
 
     #[test]
@@ -131,11 +134,7 @@ mod tests {
         assert!(p.metadata().policy.contains("quantised by"));
         let e = ActionGrid::from_checkpoint(Path::new("/nonexistent"), None).unwrap_err();
         assert!(e.to_string().contains("processor_config.json"), "{e}");
-        let e = ActionGrid::from_checkpoint(
-            &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../checkpoints/default"),
-            Some("nope"),
-        )
-        .unwrap_err();
+        let e = ActionGrid::from_checkpoint(&default_checkpoint(), Some("nope")).unwrap_err();
         assert!(e.to_string().contains("nope"), "{e}");
     }
 }
