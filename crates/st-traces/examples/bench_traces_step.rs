@@ -3,14 +3,15 @@
 //! streaming and window modes.
 //!
 //! ```sh
-//! cargo run --release -p st-traces --example bench_traces_step -- [ROUNDS] [STEPS] [WINDOW_STEPS]
+//! cargo run --release -p st-traces --example bench_traces_step -- [ROUNDS] [STEPS] [WINDOW_STEPS] [ONLY]
 //! ```
 //!
 //! The video is played forwards and backwards (continuous motion) so the buffer is full for
 //! every measured step; the first 30 steps fill it and are not measured. Each step's cost is
 //! the calling thread's CPU time (one core). The configurations run interleaved, round after
 //! round; for each step index the minimum over rounds is kept, and the table reports the mean
-//! and the maximum of those minima over the measured steps.
+//! and the maximum of those minima over the measured steps. `ONLY` keeps the cases whose name
+//! contains it (for example `256x256 Streaming`, to profile one case).
 #![allow(clippy::unwrap_used, clippy::expect_used, reason = "benchmark binary")]
 
 use std::path::Path;
@@ -94,10 +95,9 @@ fn run_case(case: &mut Case) {
 }
 
 fn main() {
-    let args: Vec<usize> = std::env::args()
-        .skip(1)
-        .map(|a| a.parse().unwrap())
-        .collect();
+    let raw: Vec<String> = std::env::args().skip(1).collect();
+    let args: Vec<usize> = raw.iter().take(3).map(|a| a.parse().unwrap()).collect();
+    let only = raw.get(3).cloned().unwrap_or_default();
     let rounds = args.first().copied().unwrap_or(3);
     let steps = args.get(1).copied().unwrap_or(30);
     let window_steps = args.get(2).copied().unwrap_or(4);
@@ -111,8 +111,12 @@ fn main() {
             (TrackerMode::Streaming, steps),
             (TrackerMode::Window, window_steps),
         ] {
+            let name = format!("{label} {mode:?}");
+            if !name.contains(&only) {
+                continue;
+            }
             cases.push(Case {
-                name: format!("{label} {mode:?}"),
+                name,
                 frames: frames.clone(),
                 mode,
                 steps: n,

@@ -142,6 +142,8 @@ pub struct SpatialTraces {
     cfg: SpatialTracesConfig,
     buffer: ObservationBuffer,
     engine: Engine,
+    /// The streaming tracker's tracks, rewritten in place every step.
+    tracks: Tracks,
 }
 
 impl SpatialTraces {
@@ -158,6 +160,7 @@ impl SpatialTraces {
             buffer: ObservationBuffer::new(cfg.buffer)?,
             cfg,
             engine,
+            tracks: Tracks::default(),
         })
     }
 
@@ -172,6 +175,7 @@ impl SpatialTraces {
             buffer: ObservationBuffer::new(cfg.buffer)?,
             cfg,
             engine: Engine::Window(tracker),
+            tracks: Tracks::default(),
         })
     }
 
@@ -232,14 +236,15 @@ impl SpatialTraces {
         self.buffer.push(rgb, depth)?;
         let buffer_start = step + 1 - self.buffer.len();
         let warm_up = step < self.cfg.select.warmup_steps;
-        let tracks = match &mut self.engine {
-            Engine::Streaming(lk) => lk.tracks(),
-            Engine::Window(_) if warm_up => Tracks::default(),
+        match &mut self.engine {
+            Engine::Streaming(lk) => lk.tracks_into(&mut self.tracks),
+            Engine::Window(_) if warm_up => self.tracks = Tracks::default(),
             Engine::Window(tracker) => {
                 let queries = grid_queries(w, h, &self.cfg.grid());
-                tracker.track(&self.buffer.rgb_frames(), &queries)?
+                self.tracks = tracker.track(&self.buffer.rgb_frames(), &queries)?;
             }
-        };
+        }
+        let tracks = &self.tracks;
         let frames = tracks.num_frames();
         if frames > self.buffer.len() {
             return Err(TraceError::Invalid(format!(
@@ -247,7 +252,7 @@ impl SpatialTraces {
                 self.buffer.len()
             )));
         }
-        let selection = select_traces(&tracks, w, h, step, &self.cfg.select)?;
+        let selection = select_traces(tracks, w, h, step, &self.cfg.select)?;
         // Tracks cover the latest `frames` buffered frames: re-index traces to the buffer.
         let offset = self.buffer.len() - frames;
         let traces: Vec<Trace> = selection

@@ -29,8 +29,6 @@ pub(crate) trait Lanes: Copy {
     fn store(self, v: Self::V, out: &mut [f32]);
     /// `a + b`.
     fn add(self, a: Self::V, b: Self::V) -> Self::V;
-    /// `a - b`.
-    fn sub(self, a: Self::V, b: Self::V) -> Self::V;
     /// `a * b`.
     fn mul(self, a: Self::V, b: Self::V) -> Self::V;
     /// `a * b + c` (fused where the instruction set has it).
@@ -72,11 +70,6 @@ impl Lanes for Sse {
     #[inline(always)]
     fn add(self, a: f32x4, b: f32x4) -> f32x4 {
         a + b
-    }
-
-    #[inline(always)]
-    fn sub(self, a: f32x4, b: f32x4) -> f32x4 {
-        a - b
     }
 
     #[inline(always)]
@@ -207,11 +200,6 @@ mod avx {
         }
 
         #[inline(always)]
-        fn sub(self, a: __m256, b: __m256) -> __m256 {
-            self.0.avx._mm256_sub_ps(a, b)
-        }
-
-        #[inline(always)]
         fn mul(self, a: __m256, b: __m256) -> __m256 {
             self.0.avx._mm256_mul_ps(a, b)
         }
@@ -229,39 +217,40 @@ mod avx {
     }
 }
 
-/// Bilinear weights of one sub-pixel offset, one splat per corner.
+/// Linear interpolation at one sub-pixel offset `t` along one axis: `(1 - t) * a + t * b`.
+/// A bilinear sample is a horizontal lerp of two rows and a vertical lerp of the results, so a
+/// loop over a window's rows that carries one row's horizontal lerps to the next loads each
+/// image row once.
 #[derive(Clone, Copy, Debug)]
-pub(crate) struct Weights<L: Lanes> {
+pub(crate) struct Lerp<L: Lanes> {
     l: L,
-    w00: L::V,
-    w01: L::V,
-    w10: L::V,
-    w11: L::V,
+    w0: L::V,
+    w1: L::V,
 }
 
-impl<L: Lanes> Weights<L> {
-    /// Splats of `[top-left, top-right, bottom-left, bottom-right]`.
+impl<L: Lanes> Lerp<L> {
+    /// The splats of `1 - t` and `t`.
     #[inline(always)]
-    pub fn new(l: L, w: [f32; 4]) -> Self {
+    pub fn new(l: L, t: f32) -> Self {
         Self {
             l,
-            w00: l.splat(w[0]),
-            w01: l.splat(w[1]),
-            w10: l.splat(w[2]),
-            w11: l.splat(w[3]),
+            w0: l.splat(1.0 - t),
+            w1: l.splat(t),
         }
     }
 
-    /// The bilinear samples at columns `c .. c + N` of two rows (`r0`, `r1` hold at least
-    /// `c + N + 1` values).
+    /// `(1 - t) * a + t * b`, lane by lane.
     #[inline(always)]
-    pub fn sample(&self, r0: &[f32], r1: &[f32], c: usize) -> L::V {
-        let l = self.l;
-        let a = &r0[c..c + L::N + 1];
-        let b = &r1[c..c + L::N + 1];
-        let top = l.mul_add(self.w01, l.load(&a[1..]), l.mul(self.w00, l.load(a)));
-        let bottom = l.mul_add(self.w11, l.load(&b[1..]), l.mul(self.w10, l.load(b)));
-        l.add(top, bottom)
+    pub fn mix(&self, a: L::V, b: L::V) -> L::V {
+        self.l.mul_add(self.w1, b, self.l.mul(self.w0, a))
+    }
+
+    /// The horizontal lerp of columns `c .. c + N` and `c + 1 .. c + N + 1` of `row` (which
+    /// holds at least `c + N + 1` values).
+    #[inline(always)]
+    pub fn row(&self, row: &[f32], c: usize) -> L::V {
+        let a = &row[c..c + L::N + 1];
+        self.mix(self.l.load(a), self.l.load(&a[1..]))
     }
 }
 
@@ -313,7 +302,7 @@ mod tests {
     fn check_lanes<L: Lanes>(l: L) {
         let v: Vec<f32> = (1..=9).map(|i| i as f32).collect();
         let a = l.load(&v);
-        let got = l.sum(l.mul_add(a, l.splat(2.0), l.sub(a, l.zero())));
+        let got = l.sum(l.mul_add(a, l.splat(2.0), l.add(a, l.zero())));
         let want: f32 = v[..L::N].iter().map(|x| 3.0 * x).sum();
         assert_eq!(got, want);
         let mut out = vec![0.0; L::N + 1];
@@ -322,10 +311,17 @@ mod tests {
         assert_eq!(out[L::N], 0.0);
         let r0: Vec<f32> = (0..L::N + 1).map(|i| i as f32).collect();
         let r1: Vec<f32> = (0..L::N + 1).map(|i| (10 * i) as f32).collect();
-        let w = [0.1, 0.2, 0.3, 0.4];
+        let (tx, ty) = (0.25, 0.625);
+        let (hx, vy) = (Lerp::new(l, tx), Lerp::new(l, ty));
         let mut s = vec![0.0; L::N];
-        l.store(Weights::new(l, w).sample(&r0, &r1, 0), &mut s);
+        l.store(vy.mix(hx.row(&r0, 0), hx.row(&r1, 0)), &mut s);
         for (c, g) in s.iter().enumerate() {
+            let w = [
+                (1.0 - tx) * (1.0 - ty),
+                tx * (1.0 - ty),
+                (1.0 - tx) * ty,
+                tx * ty,
+            ];
             let want = w[0] * r0[c] + w[1] * r0[c + 1] + w[2] * r1[c] + w[3] * r1[c + 1];
             assert!((g - want).abs() < 1e-4, "{g} vs {want}");
         }

@@ -173,21 +173,30 @@ impl StreamingLk {
     /// position with `visible = false`.
     #[must_use]
     pub fn tracks(&self) -> Tracks {
+        let mut out = Tracks::default();
+        self.tracks_into(&mut out);
+        out
+    }
+
+    /// [`StreamingLk::tracks`] written into `out`, reusing its vectors (no allocation once
+    /// `out` has held tracks as long as these).
+    pub fn tracks_into(&self, out: &mut Tracks) {
         let span = self.buffer.min(self.pushed);
-        if span == 0 {
-            return Tracks::default();
-        }
         let first = self.pushed - span;
-        let mut out = Tracks {
-            points: Vec::with_capacity(self.tracks.len()),
-            visible: Vec::with_capacity(self.tracks.len()),
-        };
-        for tr in &self.tracks {
+        let mut n = 0;
+        let live = if span == 0 { &[][..] } else { &self.tracks[..] };
+        for tr in live {
             let (Some(&head), Some(&tail)) = (tr.positions.front(), tr.positions.back()) else {
                 continue;
             };
-            let mut pts = Vec::with_capacity(span);
-            let mut vis = Vec::with_capacity(span);
+            if n == out.points.len() {
+                out.points.push(Vec::with_capacity(span));
+                out.visible.push(Vec::with_capacity(span));
+            }
+            let (pts, vis) = (&mut out.points[n], &mut out.visible[n]);
+            n += 1;
+            pts.clear();
+            vis.clear();
             for f in first..first + span {
                 if f < tr.start {
                     pts.push(head);
@@ -201,9 +210,8 @@ impl StreamingLk {
                 }
             }
             debug_assert!(tr.alive || vis.last() == Some(&false));
-            out.points.push(pts);
-            out.visible.push(vis);
         }
-        out
+        out.points.truncate(n);
+        out.visible.truncate(n);
     }
 }
