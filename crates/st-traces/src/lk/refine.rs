@@ -112,6 +112,7 @@ fn load_template<L: Lanes>(
     pp: [f32; 2],
     prm: &Params,
     stride: usize,
+    keep_image: bool,
     scratch: &mut Scratch,
 ) -> Option<Template> {
     let win = prm.window;
@@ -159,7 +160,9 @@ fn load_template<L: Lanes>(
                 let gx = mask.apply(c, vy.mix(h[1], below[1]));
                 let gy = mask.apply(c, vy.mix(h[2], below[2]));
                 *h = below;
-                l.store(iv, &mut iw[c..]);
+                if keep_image {
+                    l.store(iv, &mut iw[c..]);
+                }
                 l.store(gx, &mut gxw[c..]);
                 l.store(gy, &mut gyw[c..]);
                 s11 = l.mul_add(gx, gx, s11);
@@ -251,7 +254,7 @@ pub(crate) fn texture_ok<L: Lanes>(
     scratch: &mut Scratch,
 ) -> bool {
     pyr.levels.first().is_some_and(|lv| {
-        load_template(l, lv, p, prm, window_stride(prm.window), scratch).is_some()
+        load_template(l, lv, p, prm, window_stride(prm.window), false, scratch).is_some()
     })
 }
 
@@ -358,7 +361,7 @@ fn track_point_with<L: Lanes>(
         let Some(Template {
             g: [a11, a12, a22],
             ig,
-        }) = load_template(l, lp, pp, prm, stride, scratch)
+        }) = load_template(l, lp, pp, prm, stride, level == 0, scratch)
         else {
             if level == 0 {
                 status = false;
