@@ -15,6 +15,10 @@ use st_model::models::siglip::VisionModel;
 use st_model::ops::OpsMode;
 use st_model::{Checkpoint, LoadOptions, ModelInputs};
 
+/// The `stvla` binary's allocator, so the benchmark measures what users run.
+#[global_allocator]
+static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 fn cpu_seconds() -> f64 {
     // utime + stime of this process from /proc/self/stat (clock ticks of 1/100 s).
     let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();

@@ -2,6 +2,11 @@
 
 mod commands;
 
+/// jemalloc, built to keep freed pages (`.cargo/config.toml`): the models re-allocate large
+/// tensors every layer, and glibc's fresh mappings cost page faults each time.
+#[global_allocator]
+static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 use clap::{Parser, Subcommand};
 
 /// Spatial Traces for VLA policies: tracking, traced depth, simulation, data, models, training.
