@@ -117,7 +117,7 @@ impl LkConfig {
             iterations: self.iterations,
             epsilon: self.epsilon,
             min_eig: self.min_eig_threshold,
-            isa: Isa::detect(),
+            isa: Isa::detect(refine::window_stride(self.window)),
         }
     }
 }

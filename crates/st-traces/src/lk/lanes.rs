@@ -9,6 +9,10 @@
 //! - [`Avx`] (`x86_64` only): eight lanes with fused multiply–add, through `pulp`'s run-time
 //!   checked AVX2+FMA token; code using it must run inside [`Avx::run`] and be
 //!   `#[inline(always)]` so that it is compiled with those instructions.
+//! - [`Avx24`] (`x86_64` only): 24 lanes as one 16-lane AVX-512 and one 8-lane vector, the
+//!   same way through `pulp`'s AVX-512 token. Only for windows whose rows are 24 wide (17 to 24
+//!   pixels, the default 21 among them): a row is then one vector, and its loads are two instead
+//!   of three (16 lanes alone pad a 21-pixel row to 32 and were slower).
 
 use wide::f32x4;
 
@@ -89,7 +93,7 @@ impl Lanes for Sse {
 }
 
 #[cfg(target_arch = "x86_64")]
-pub(crate) use avx::Avx;
+pub(crate) use avx::{Avx, Avx24};
 
 /// Work that runs with whichever [`Lanes`] the CPU offers (a generic closure).
 pub(crate) trait WithLanes {
@@ -107,18 +111,31 @@ pub(crate) enum Isa {
     /// [`Avx`] lanes.
     #[cfg(target_arch = "x86_64")]
     Avx(Avx),
+    /// [`Avx24`] lanes.
+    #[cfg(target_arch = "x86_64")]
+    Avx24(Avx24),
 }
 
 impl Isa {
-    /// The widest lanes this CPU runs; `STVLA_LK_SIMD=sse` in the environment forces [`Sse`]
-    /// (for benchmarks).
-    pub fn detect() -> Self {
-        if std::env::var_os("STVLA_LK_SIMD").is_some_and(|v| v == "sse") {
+    /// The best lanes this CPU runs for window rows `stride` wide: [`Avx24`] when the stride is
+    /// 24 and the CPU has AVX-512, else [`Avx`] with AVX2+FMA, else [`Sse`].
+    /// `STVLA_LK_SIMD=sse` or `STVLA_LK_SIMD=avx2` in the environment caps the choice (for
+    /// benchmarks and tests).
+    pub fn detect(stride: usize) -> Self {
+        let cap = std::env::var("STVLA_LK_SIMD").unwrap_or_default();
+        if cap == "sse" {
             return Self::Sse;
         }
         #[cfg(target_arch = "x86_64")]
-        if let Some(avx) = Avx::detect() {
-            return Self::Avx(avx);
+        {
+            if cap != "avx2" && stride == Avx24::N {
+                if let Some(a) = Avx24::detect() {
+                    return Self::Avx24(a);
+                }
+            }
+            if let Some(avx) = Avx::detect() {
+                return Self::Avx(avx);
+            }
         }
         Self::Sse
     }
@@ -130,15 +147,17 @@ impl Isa {
             Self::Sse => op.with(Sse),
             #[cfg(target_arch = "x86_64")]
             Self::Avx(avx) => avx.run(op),
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx24(avx) => avx.run(op),
         }
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 mod avx {
-    use core::arch::x86_64::__m256;
+    use core::arch::x86_64::{__m256, __m512};
 
-    use pulp::x86::V3;
+    use pulp::x86::{V3, V4};
 
     use super::{Lanes, WithLanes};
 
@@ -215,6 +234,104 @@ mod avx {
             ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]))
         }
     }
+    /// 24 lanes: one 16-lane AVX-512 vector and one 8-lane vector (AVX-512 F, BW, CD, DQ and
+    /// VL, checked at run time).
+    #[derive(Clone, Copy, Debug)]
+    pub(crate) struct Avx24(V4);
+
+    impl Avx24 {
+        /// The token when this CPU has AVX-512.
+        pub fn detect() -> Option<Self> {
+            V4::try_new().map(Self)
+        }
+
+        /// Runs `op` compiled for AVX-512: everything it calls with this token must be
+        /// `#[inline(always)]`.
+        #[inline(always)]
+        pub fn run<Op: WithLanes>(self, op: Op) -> Op::Output {
+            struct Call<Op>(Avx24, Op);
+            impl<Op: WithLanes> pulp::NullaryFnOnce for Call<Op> {
+                type Output = Op::Output;
+                #[inline(always)]
+                fn call(self) -> Op::Output {
+                    self.1.with(self.0)
+                }
+            }
+            self.0.vectorize(Call(self, op))
+        }
+    }
+
+    impl Lanes for Avx24 {
+        type V = (__m512, __m256);
+        const N: usize = 24;
+
+        #[inline(always)]
+        fn zero(self) -> Self::V {
+            (
+                self.0.avx512f._mm512_setzero_ps(),
+                self.0.avx._mm256_setzero_ps(),
+            )
+        }
+
+        #[inline(always)]
+        fn splat(self, v: f32) -> Self::V {
+            (
+                self.0.avx512f._mm512_set1_ps(v),
+                self.0.avx._mm256_set1_ps(v),
+            )
+        }
+
+        #[inline(always)]
+        fn load(self, s: &[f32]) -> Self::V {
+            let a: [f32; 24] = s.first_chunk::<24>().copied().unwrap_or([0.0; 24]);
+            let (lo, hi) = a.split_at(16);
+            (
+                pulp::cast(<[f32; 16]>::try_from(lo).unwrap_or_default()),
+                pulp::cast(<[f32; 8]>::try_from(hi).unwrap_or_default()),
+            )
+        }
+
+        #[inline(always)]
+        fn store(self, v: Self::V, out: &mut [f32]) {
+            if let Some(o) = out.first_chunk_mut::<24>() {
+                let lo: [f32; 16] = pulp::cast(v.0);
+                let hi: [f32; 8] = pulp::cast(v.1);
+                o[..16].copy_from_slice(&lo);
+                o[16..].copy_from_slice(&hi);
+            }
+        }
+
+        #[inline(always)]
+        fn add(self, a: Self::V, b: Self::V) -> Self::V {
+            (
+                self.0.avx512f._mm512_add_ps(a.0, b.0),
+                self.0.avx._mm256_add_ps(a.1, b.1),
+            )
+        }
+
+        #[inline(always)]
+        fn mul(self, a: Self::V, b: Self::V) -> Self::V {
+            (
+                self.0.avx512f._mm512_mul_ps(a.0, b.0),
+                self.0.avx._mm256_mul_ps(a.1, b.1),
+            )
+        }
+
+        #[inline(always)]
+        fn mul_add(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+            (
+                self.0.avx512f._mm512_fmadd_ps(a.0, b.0, c.0),
+                self.0.fma._mm256_fmadd_ps(a.1, b.1, c.1),
+            )
+        }
+
+        #[inline(always)]
+        fn sum(self, v: Self::V) -> f32 {
+            let a: [f32; 16] = pulp::cast(v.0);
+            let b: [f32; 8] = pulp::cast(v.1);
+            a.iter().sum::<f32>() + b.iter().sum::<f32>()
+        }
+    }
 }
 
 /// Linear interpolation at one sub-pixel offset `t` along one axis: `(1 - t) * a + t * b`.
@@ -270,7 +387,7 @@ impl<L: Lanes> TailMask<L> {
     #[inline(always)]
     pub fn new(l: L, window: usize, stride: usize) -> Self {
         let mask = |first: usize| {
-            let m: [f32; 8] = std::array::from_fn(|k| if first + k < window { 1.0 } else { 0.0 });
+            let m: [f32; 32] = std::array::from_fn(|k| if first + k < window { 1.0 } else { 0.0 });
             l.load(&m)
         };
         Self {
@@ -300,7 +417,7 @@ mod tests {
     use super::*;
 
     fn check_lanes<L: Lanes>(l: L) {
-        let v: Vec<f32> = (1..=9).map(|i| i as f32).collect();
+        let v: Vec<f32> = (1..=L::N + 1).map(|i| i as f32).collect();
         let a = l.load(&v);
         let got = l.sum(l.mul_add(a, l.splat(2.0), l.add(a, l.zero())));
         let want: f32 = v[..L::N].iter().map(|x| 3.0 * x).sum();
@@ -325,7 +442,8 @@ mod tests {
             let want = w[0] * r0[c] + w[1] * r0[c + 1] + w[2] * r1[c] + w[3] * r1[c + 1];
             assert!((g - want).abs() < 1e-4, "{g} vs {want}");
         }
-        for (window, stride) in [(21, 24), (11, 16), (3, 8)] {
+        for window in [21usize, 11, 3, 24, 17] {
+            let stride = window.div_ceil(L::N) * L::N;
             let mask = TailMask::new(l, window, stride);
             let mut m = vec![0.0; stride];
             for c in (0..stride).step_by(L::N) {
@@ -354,6 +472,8 @@ mod tests {
 
     #[test]
     fn detected_lanes_do_arithmetic_sums_and_bilinear_samples() {
-        Isa::detect().run(Check);
+        for stride in [8, 16, 24] {
+            Isa::detect(stride).run(Check);
+        }
     }
 }

@@ -16,7 +16,8 @@ use super::pyramid::{Level, Pyramid};
 
 use super::lanes::{Isa, Lanes, Lerp, TailMask};
 
-/// Lanes of the widest vectors ([`super::lanes::Avx`]); window rows are padded to a multiple.
+/// Window rows are padded to a multiple of this many lanes ([`super::lanes::Avx`]; the wider
+/// [`super::lanes::Avx24`] is used only when the padded row is exactly its width).
 pub(crate) const LANES: usize = 8;
 
 /// The parameters the refinement reads (validated by the caller).
@@ -422,10 +423,10 @@ mod tests {
 
     /// The cell correlations mixed by the bilinear weights give the mismatch that sampling `J`
     /// bilinearly gives, at every sub-pixel offset of the cell.
-    fn check_correlations<L: Lanes>(l: L) {
-        let (win, stride, js) = (5, window_stride(5), 16);
+    fn check_correlations<L: Lanes>(l: L, win: usize) {
+        let (stride, js) = (window_stride(win), 40);
         let value = |i: usize, k: usize| ((i * 7919 + k * 104_729) % 1000) as f32 / 10.0;
-        let j: Vec<f32> = (0..js * 12).map(|i| value(i, 1)).collect();
+        let j: Vec<f32> = (0..js * (win + 4)).map(|i| value(i, 1)).collect();
         let mut scratch = Scratch::default();
         scratch.ensure(win * stride);
         for r in 0..win {
@@ -471,20 +472,25 @@ mod tests {
 
     #[test]
     fn cell_correlations_give_the_bilinear_mismatch_on_sse_lanes() {
-        check_correlations(Sse);
+        for win in [5, 21] {
+            check_correlations(Sse, win);
+        }
     }
 
-    struct Check;
+    struct Check(usize);
     impl WithLanes for Check {
         type Output = ();
         #[inline(always)]
         fn with<L: Lanes>(self, l: L) {
-            check_correlations(l);
+            check_correlations(l, self.0);
         }
     }
 
     #[test]
     fn cell_correlations_give_the_bilinear_mismatch_on_detected_lanes() {
-        Isa::detect().run(Check);
+        // Window 21 has the 24-wide rows of the AVX-512 lanes where the CPU has them.
+        for win in [5, 21] {
+            Isa::detect(window_stride(win)).run(Check(win));
+        }
     }
 }
