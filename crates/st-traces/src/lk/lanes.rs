@@ -161,6 +161,18 @@ mod avx {
 
     use super::{Lanes, WithLanes};
 
+    /// `op` run with the lanes `L`, as the closure `pulp`'s `vectorize` compiles with the
+    /// token's instructions.
+    struct Call<L, Op>(L, Op);
+
+    impl<L: Lanes, Op: WithLanes> pulp::NullaryFnOnce for Call<L, Op> {
+        type Output = Op::Output;
+        #[inline(always)]
+        fn call(self) -> Op::Output {
+            self.1.with(self.0)
+        }
+    }
+
     /// Eight lanes with fused multiply–add (AVX2+FMA, checked at run time).
     #[derive(Clone, Copy, Debug)]
     pub(crate) struct Avx(V3);
@@ -175,14 +187,6 @@ mod avx {
         /// `#[inline(always)]`.
         #[inline(always)]
         pub fn run<Op: WithLanes>(self, op: Op) -> Op::Output {
-            struct Call<Op>(Avx, Op);
-            impl<Op: WithLanes> pulp::NullaryFnOnce for Call<Op> {
-                type Output = Op::Output;
-                #[inline(always)]
-                fn call(self) -> Op::Output {
-                    self.1.with(self.0)
-                }
-            }
             self.0.vectorize(Call(self, op))
         }
     }
@@ -234,6 +238,7 @@ mod avx {
             ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]))
         }
     }
+
     /// 24 lanes: one 16-lane AVX-512 vector and one 8-lane vector (AVX-512 F, BW, CD, DQ and
     /// VL, checked at run time).
     #[derive(Clone, Copy, Debug)]
@@ -249,15 +254,13 @@ mod avx {
         /// `#[inline(always)]`.
         #[inline(always)]
         pub fn run<Op: WithLanes>(self, op: Op) -> Op::Output {
-            struct Call<Op>(Avx24, Op);
-            impl<Op: WithLanes> pulp::NullaryFnOnce for Call<Op> {
-                type Output = Op::Output;
-                #[inline(always)]
-                fn call(self) -> Op::Output {
-                    self.1.with(self.0)
-                }
-            }
             self.0.vectorize(Call(self, op))
+        }
+
+        /// The 8-lane half: AVX-512 implies AVX2+FMA.
+        #[inline(always)]
+        fn half(self) -> Avx {
+            Avx(*self.0)
         }
     }
 
@@ -267,18 +270,12 @@ mod avx {
 
         #[inline(always)]
         fn zero(self) -> Self::V {
-            (
-                self.0.avx512f._mm512_setzero_ps(),
-                self.0.avx._mm256_setzero_ps(),
-            )
+            (self.0.avx512f._mm512_setzero_ps(), self.half().zero())
         }
 
         #[inline(always)]
         fn splat(self, v: f32) -> Self::V {
-            (
-                self.0.avx512f._mm512_set1_ps(v),
-                self.0.avx._mm256_set1_ps(v),
-            )
+            (self.0.avx512f._mm512_set1_ps(v), self.half().splat(v))
         }
 
         #[inline(always)]
@@ -287,7 +284,7 @@ mod avx {
             let (lo, hi) = a.split_at(16);
             (
                 pulp::cast(<[f32; 16]>::try_from(lo).unwrap_or_default()),
-                pulp::cast(<[f32; 8]>::try_from(hi).unwrap_or_default()),
+                self.half().load(hi),
             )
         }
 
@@ -295,9 +292,8 @@ mod avx {
         fn store(self, v: Self::V, out: &mut [f32]) {
             if let Some(o) = out.first_chunk_mut::<24>() {
                 let lo: [f32; 16] = pulp::cast(v.0);
-                let hi: [f32; 8] = pulp::cast(v.1);
                 o[..16].copy_from_slice(&lo);
-                o[16..].copy_from_slice(&hi);
+                self.half().store(v.1, &mut o[16..]);
             }
         }
 
@@ -305,7 +301,7 @@ mod avx {
         fn add(self, a: Self::V, b: Self::V) -> Self::V {
             (
                 self.0.avx512f._mm512_add_ps(a.0, b.0),
-                self.0.avx._mm256_add_ps(a.1, b.1),
+                self.half().add(a.1, b.1),
             )
         }
 
@@ -313,7 +309,7 @@ mod avx {
         fn mul(self, a: Self::V, b: Self::V) -> Self::V {
             (
                 self.0.avx512f._mm512_mul_ps(a.0, b.0),
-                self.0.avx._mm256_mul_ps(a.1, b.1),
+                self.half().mul(a.1, b.1),
             )
         }
 
@@ -321,7 +317,7 @@ mod avx {
         fn mul_add(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V {
             (
                 self.0.avx512f._mm512_fmadd_ps(a.0, b.0, c.0),
-                self.0.fma._mm256_fmadd_ps(a.1, b.1, c.1),
+                self.half().mul_add(a.1, b.1, c.1),
             )
         }
 
