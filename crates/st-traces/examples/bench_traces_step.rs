@@ -14,6 +14,11 @@
 //! contains it (for example `256x256 Streaming`, to profile one case).
 #![allow(clippy::unwrap_used, clippy::expect_used, reason = "benchmark binary")]
 
+/// The allocator of the `stvla` binary (jemalloc keeping freed pages), so that a step costs
+/// what it costs there.
+#[global_allocator]
+static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 use std::path::Path;
 
 use cpu_time::ThreadTime;

@@ -112,22 +112,67 @@ pub struct TracedDepth {
 
 /// The `p`-th percentile of the valid values of `depth` by the rule of this module, or `None`
 /// when no pixel is valid.
+///
+/// Exact, and about two passes: a strided sample of the map gives a bound a little above the
+/// percentile; one pass counts the valid pixels below and at the bound, a second collects those
+/// below it, and the rank is selected among them (among all valid pixels only when the bound
+/// fell short, which its margin makes rare).
 #[must_use]
 pub fn robust_nearest_depth(depth: &DepthMap, percentile: f32) -> Option<f32> {
-    let mut valid: Vec<f32> = depth
-        .data
+    let p = f64::from(percentile.clamp(0.0, 100.0)) / 100.0;
+    let rank_of = |n: usize| (((p * (n - 1) as f64).floor()) as usize).min(n - 1);
+    let bound = sample_bound(&depth.data, p);
+    // Counting first, without branches (so it vectorises); the values below the bound are
+    // collected only when the rank lies among them.
+    let (mut valid, mut below, mut ties) = (0usize, 0usize, 0usize);
+    for &v in &depth.data {
+        let ok = DepthMap::is_valid(v);
+        valid += usize::from(ok);
+        below += usize::from(ok & (v < bound));
+        ties += usize::from(ok & (v == bound));
+    }
+    if valid == 0 {
+        return None;
+    }
+    let rank = rank_of(valid);
+    // `below` valid values lie below the bound and `ties` more equal it; when the bound fell
+    // short of the rank, every valid value is a candidate.
+    let (limit, candidates) = if rank < below {
+        (bound, below)
+    } else if rank < below + ties {
+        return Some(bound);
+    } else {
+        (f32::INFINITY, valid)
+    };
+    let mut low = Vec::with_capacity(candidates);
+    low.extend(
+        depth
+            .data
+            .iter()
+            .copied()
+            .filter(|&v| DepthMap::is_valid(v) && v < limit),
+    );
+    let (_, v, _) = low.select_nth_unstable_by(rank, f32::total_cmp);
+    Some(*v)
+}
+
+/// A value at or a little above the `p` quantile (0..=1) of the valid values of `data`, from
+/// about 1024 of them taken at a fixed stride (`-inf` when none is valid).
+fn sample_bound(data: &[f32], p: f64) -> f32 {
+    let stride = (data.len() / 1024).max(1);
+    let mut sample: Vec<f32> = data
         .iter()
+        .step_by(stride)
         .copied()
         .filter(|&v| DepthMap::is_valid(v))
         .collect();
-    if valid.is_empty() {
-        return None;
-    }
-    let p = f64::from(percentile.clamp(0.0, 100.0));
-    let rank = ((p / 100.0) * (valid.len() - 1) as f64).floor() as usize;
-    let rank = rank.min(valid.len() - 1);
-    let (_, v, _) = valid.select_nth_unstable_by(rank, f32::total_cmp);
-    Some(*v)
+    let Some(last) = sample.len().checked_sub(1) else {
+        return f32::NEG_INFINITY;
+    };
+    // A margin of 1/16 of the sample (at least 8 values) above the quantile's own rank.
+    let r = ((p * last as f64).floor() as usize + (sample.len() / 16).max(8)).min(last);
+    let (_, v, _) = sample.select_nth_unstable_by(r, f32::total_cmp);
+    *v
 }
 
 /// Draws `traces` into the current depth map, which is the last of `history`: the depth maps of

@@ -122,14 +122,20 @@ impl LkConfig {
     }
 }
 
-/// Rebuilds `pyr` in place as the pyramid of one frame for this configuration.
-fn build_pyramid(cfg: &LkConfig, frame: &Rgb8Image, pyr: &mut Pyramid) {
-    pyr.rebuild_rgb(
-        frame,
-        cfg.window,
-        cfg.levels,
-        refine::padding_for(cfg.window),
-    );
+/// Rebuilds `pyr` in place as the pyramid of one frame for this configuration, vectorised
+/// with the tracker's lanes.
+fn build_pyramid(cfg: &LkConfig, prm: &Params, frame: &Rgb8Image, pyr: &mut Pyramid) {
+    struct Build<'a>(&'a LkConfig, &'a Rgb8Image, &'a mut Pyramid);
+    impl WithLanes for Build<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn with<L: Lanes>(self, _: L) {
+            let Self(cfg, frame, pyr) = self;
+            let pad = refine::padding_for(cfg.window);
+            pyr.rebuild_rgb(frame, cfg.window, cfg.levels, pad);
+        }
+    }
+    prm.isa.run(Build(cfg, frame, pyr));
 }
 
 /// Whether a position lies inside a `w x h` image (pixel centres at integer coordinates).
@@ -303,9 +309,9 @@ impl PointTracker for LucasKanade {
         let prm = self.cfg.params();
         let mut prev = Pyramid::empty();
         let mut next = Pyramid::empty();
-        build_pyramid(&self.cfg, first, &mut prev);
+        build_pyramid(&self.cfg, &prm, first, &mut prev);
         for (t, frame) in frames.iter().enumerate().skip(1) {
-            build_pyramid(&self.cfg, frame, &mut next);
+            build_pyramid(&self.cfg, &prm, frame, &mut next);
             for i in 0..n {
                 if alive[i] {
                     match step_point(&self.cfg, &prm, &prev, &next, pos[i], &mut self.scratch) {

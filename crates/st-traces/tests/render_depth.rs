@@ -70,6 +70,66 @@ fn variant_c_percentile_ignores_a_single_noisy_pixel() {
     );
 }
 
+/// The percentile rule by sorting every valid value.
+fn sorted_percentile(d: &DepthMap, p: f32) -> Option<f32> {
+    let mut v: Vec<f32> = d
+        .data
+        .iter()
+        .copied()
+        .filter(|&x| DepthMap::is_valid(x))
+        .collect();
+    v.sort_by(f32::total_cmp);
+    let rank = ((f64::from(p) / 100.0) * (v.len().checked_sub(1)?) as f64).floor() as usize;
+    v.get(rank).copied()
+}
+
+#[test]
+fn robust_minimum_equals_the_sorted_rank_on_large_maps() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let (w, h) = (256, 256);
+    // Smooth scenes with invalid holes, a few near outliers, coarse (tied) millimetre values,
+    // and a map whose sampled pixels (every 64th) are all nearer than the rest, so the sample's
+    // bound falls short of every percentile above 1.5 %.
+    let smooth: Vec<f32> = (0..w * h)
+        .map(|i| {
+            let (x, y) = ((i % w) as f32, (i / w) as f32);
+            let hole = rng.random::<f32>() < 0.05;
+            if hole {
+                0.0
+            } else {
+                0.6 + 0.004 * x + 0.002 * y + 0.01 * rng.random::<f32>()
+            }
+        })
+        .collect();
+    let mut outliers = smooth.clone();
+    for _ in 0..300 {
+        outliers[rng.random_range(0..w * h)] = 0.05 + 0.1 * rng.random::<f32>();
+    }
+    let tied: Vec<f32> = smooth.iter().map(|v| (v * 100.0).round() / 100.0).collect();
+    let hidden: Vec<f32> = (0..w * h)
+        .map(|i| {
+            if i % 64 == 0 {
+                0.1
+            } else if i % 7 == 0 {
+                0.3
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    for data in [smooth, outliers, tied, hidden] {
+        let d = DepthMap::from_raw(w, h, data).unwrap();
+        for p in [0.0, 0.5, 1.0, 5.0, 20.0, 50.0, 99.0, 100.0] {
+            assert_eq!(
+                robust_nearest_depth(&d, p),
+                sorted_percentile(&d, p),
+                "p = {p}"
+            );
+        }
+    }
+}
+
 #[test]
 fn variant_c_without_valid_depth_draws_nothing_and_fills_invalid_pixels_otherwise() {
     let none = DepthMap::filled(5, 3, f32::NAN);

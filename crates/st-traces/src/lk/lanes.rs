@@ -382,10 +382,17 @@ impl<L: Lanes> TailMask<L> {
     /// The masks for this window and stride.
     #[inline(always)]
     pub fn new(l: L, window: usize, stride: usize) -> Self {
-        let mask = |first: usize| {
-            let m: [f32; 32] = std::array::from_fn(|k| if first + k < window { 1.0 } else { 0.0 });
-            l.load(&m)
+        // 32 ones then 32 zeros: the `N` values from `32 - k` are `k` ones, then zeros.
+        const STEP: [f32; 64] = {
+            let mut a = [0.0; 64];
+            let mut i = 0;
+            while i < 32 {
+                a[i] = 1.0;
+                i += 1;
+            }
+            a
         };
+        let mask = |first: usize| l.load(&STEP[32 - window.saturating_sub(first).min(32)..]);
         Self {
             l,
             window,

@@ -75,6 +75,7 @@ impl Plane {
 
     /// Fills the padding by reflection without the edge pixel (`BORDER_REFLECT_101`) from the
     /// image inside.
+    #[inline(always)]
     fn pad_reflect101(&mut self) {
         let (w, h, pad, stride) = (self.w, self.h, self.pad, self.stride);
         for y in 0..h {
@@ -125,39 +126,39 @@ impl Pyramid {
     pub fn build(gray: &GrayImage, window: usize, max_level: usize, pad: usize) -> Self {
         let mut p = Self::empty();
         let (w, h) = (gray.width, gray.height);
-        p.rebuild(w, h, window, max_level, pad, |img| {
+        p.resize_levels(w, h, window, max_level, pad);
+        if let Some(base) = p.levels.first_mut() {
             for (y, src) in gray.data.chunks_exact(w).enumerate() {
-                img.row_mut(y).copy_from_slice(src);
+                base.img.row_mut(y).copy_from_slice(src);
             }
-        });
+        }
+        p.fill_levels();
         p
     }
 
     /// Rebuilds this pyramid in place (reusing its buffers when the size is unchanged) from
     /// the grey values of `frame` (`0.299 R + 0.587 G + 0.114 B`, as
     /// [`st_core::Rgb8Image::to_gray`]), with the levels of [`Pyramid::build`].
+    ///
+    /// Inlined, so that run under [`crate::lk::lanes::Isa::run`] its loops are vectorised
+    /// with the lanes' instructions.
+    #[inline(always)]
     pub fn rebuild_rgb(&mut self, frame: &Rgb8Image, window: usize, max_level: usize, pad: usize) {
-        let (w, h) = (frame.width, frame.height);
-        self.rebuild(w, h, window, max_level, pad, |img| {
+        let w = frame.width;
+        self.resize_levels(w, frame.height, window, max_level, pad);
+        if let Some(base) = self.levels.first_mut() {
             for (y, src) in frame.data.chunks_exact(3 * w).enumerate() {
-                for (o, p) in img.row_mut(y).iter_mut().zip(src.chunks_exact(3)) {
+                for (o, p) in base.img.row_mut(y).iter_mut().zip(src.chunks_exact(3)) {
                     *o =
                         0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2]);
                 }
             }
-        });
+        }
+        self.fill_levels();
     }
 
-    /// The common part of the builders: `fill` writes the level-0 image inside its padding.
-    fn rebuild(
-        &mut self,
-        w: usize,
-        h: usize,
-        window: usize,
-        max_level: usize,
-        pad: usize,
-        fill: impl FnOnce(&mut Plane),
-    ) {
+    /// Sizes the levels for a `w x h` image (keeping the buffers of those that fit already).
+    fn resize_levels(&mut self, w: usize, h: usize, window: usize, max_level: usize, pad: usize) {
         let mut sizes = vec![(w, h)];
         for _ in 0..max_level {
             let (pw, ph) = sizes[sizes.len() - 1];
@@ -175,10 +176,15 @@ impl Pyramid {
                 None => self.levels.push(Level::zeros(lw, lh, pad)),
             }
         }
+    }
+
+    /// From the level-0 image inside its padding: its padding, its gradients and the coarser
+    /// levels.
+    #[inline(always)]
+    fn fill_levels(&mut self) {
         let Some(base) = self.levels.first_mut() else {
             return;
         };
-        fill(&mut base.img);
         base.img.pad_reflect101();
         scharr(base);
         let mut vrow = Vec::new();
@@ -200,7 +206,7 @@ impl Pyramid {
 }
 
 /// OpenCV's `borderInterpolate` with `BORDER_REFLECT_101` (`gfedcb|abcdefgh|gfedcba`).
-#[inline]
+#[inline(always)]
 pub(crate) fn reflect101(mut p: isize, len: usize) -> usize {
     let n = len as isize;
     if n == 1 {
@@ -262,6 +268,7 @@ pub(crate) fn pyr_down(src: &GrayImage) -> GrayImage {
 
 /// OpenCV's `pyrDown` of the padded plane `src` (reflect-101 padding of at least 2) into the
 /// image inside `dst` (`ceil(w/2) x ceil(h/2)`); the same sums as [`pyr_down`].
+#[inline(always)]
 fn pyr_down_padded(src: &Plane, dst: &mut Plane, vrow: &mut Vec<f32>) {
     let ss = src.stride;
     // Vertical pass over columns -2 .. w + 2 of the source.
@@ -283,23 +290,27 @@ fn pyr_down_padded(src: &Plane, dst: &mut Plane, vrow: &mut Vec<f32>) {
 
 /// Scharr gradients (divided by 32) of the level's padded image into the inside of its
 /// gradient planes; their padding stays zero.
+#[inline(always)]
 fn scharr(level: &mut Level) {
     let img = &level.img;
-    let stride = img.stride;
+    let (w, stride) = (img.w, img.stride);
     let d = &img.data;
     for y in 0..img.h {
         let c = img.index(0, y as isize);
-        let up = c - stride;
-        let dn = c + stride;
-        let dx = &mut level.dx.data[c..c + img.w];
-        let dy = &mut level.dy.data[c..c + img.w];
-        for (x, (ox, oy)) in dx.iter_mut().zip(dy.iter_mut()).enumerate() {
-            let (u, m, b) = (up + x, c + x, dn + x);
-            let gx =
-                3.0 * (d[u + 1] - d[u - 1] + d[b + 1] - d[b - 1]) + 10.0 * (d[m + 1] - d[m - 1]);
-            let gy = 3.0 * (d[b - 1] - d[u - 1] + d[b + 1] - d[u + 1]) + 10.0 * (d[b] - d[u]);
-            *ox = gx * (1.0 / 32.0);
-            *oy = gy * (1.0 / 32.0);
+        // Rows above, at and below `y`, each shifted one pixel left (`*0`) and right (`*2`):
+        // equal-length slices, so the loop below has no bounds checks and vectorises.
+        let row = |start: usize| &d[start - 1..start - 1 + w + 2];
+        let (u, m, b) = (row(c - stride), row(c), row(c + stride));
+        let (u0, u1, u2) = (&u[..w], &u[1..=w], &u[2..]);
+        let (m0, m2) = (&m[..w], &m[2..]);
+        let (b0, b1, b2) = (&b[..w], &b[1..=w], &b[2..]);
+        let dx = &mut level.dx.data[c..c + w];
+        let dy = &mut level.dy.data[c..c + w];
+        for x in 0..w {
+            let gx = 3.0 * (u2[x] - u0[x] + b2[x] - b0[x]) + 10.0 * (m2[x] - m0[x]);
+            let gy = 3.0 * (b0[x] - u0[x] + b2[x] - u2[x]) + 10.0 * (b1[x] - u1[x]);
+            dx[x] = gx * (1.0 / 32.0);
+            dy[x] = gy * (1.0 / 32.0);
         }
     }
 }

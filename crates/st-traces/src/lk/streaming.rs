@@ -118,7 +118,7 @@ impl StreamingLk {
             check_frame_size(frame, &what, self.size.0, self.size.1)?;
         }
         let mut next = std::mem::replace(&mut self.spare, Pyramid::empty());
-        build_pyramid(&self.cfg, frame, &mut next);
+        build_pyramid(&self.cfg, &self.prm, frame, &mut next);
         if let Some(prev) = &self.prev {
             for slot in &mut self.slot_track {
                 let Some(ti) = *slot else { continue };
@@ -195,20 +195,21 @@ impl StreamingLk {
             }
             let (pts, vis) = (&mut out.points[n], &mut out.visible[n]);
             n += 1;
+            // `push` trims every track to the window, so it starts at or after `first`.
+            debug_assert!(tr.start >= first);
+            let lead = tr.start.saturating_sub(first).min(span);
+            let (a, b) = tr.positions.as_slices();
+            let seen = tr.positions.len().min(span - lead);
+            let (a, b) = (&a[..seen.min(a.len())], &b[..seen - seen.min(a.len())]);
             pts.clear();
+            pts.resize(lead, head);
+            pts.extend_from_slice(a);
+            pts.extend_from_slice(b);
+            pts.resize(span, tail);
             vis.clear();
-            for f in first..first + span {
-                if f < tr.start {
-                    pts.push(head);
-                    vis.push(false);
-                } else if let Some(&p) = tr.positions.get(f - tr.start) {
-                    pts.push(p);
-                    vis.push(true);
-                } else {
-                    pts.push(tail);
-                    vis.push(false);
-                }
-            }
+            vis.resize(lead, false);
+            vis.resize(lead + seen, true);
+            vis.resize(span, false);
             debug_assert!(tr.alive || vis.last() == Some(&false));
         }
         out.points.truncate(n);
