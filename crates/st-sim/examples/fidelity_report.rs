@@ -115,7 +115,16 @@ fn main() {
                 })
                 .collect();
             tcp.push(median(errs));
-            agree += usize::from(rec.score.success == r["final"]["success"].as_bool().unwrap());
+            let ref_success = r["final"]["success"].as_bool().unwrap();
+            if rec.score.success == ref_success {
+                agree += 1;
+            } else {
+                eprintln!(
+                    "{} ep{ep}: final success ours {} reference {ref_success}",
+                    task.alias(),
+                    rec.score.success
+                );
+            }
         }
         let minf = |v: &Vec<f64>| v.iter().copied().fold(f64::INFINITY, f64::min);
         let maxf = |v: &Vec<f64>| v.iter().copied().fold(0.0, f64::max);

@@ -14,7 +14,9 @@ use crate::error::{Result, SimError};
 use crate::math::{to_pose, Iso, Quat, V3};
 use crate::mesh::RenderMesh;
 use crate::metrics::{bbox_world, finger_flag, moved_flags, OnTarget, StepFlags};
-use crate::physics::{compound_shape, finger_shape, BodyKind, World, SUBSTEPS};
+use crate::physics::{
+    compound_shape, finger_shape, BodyKind, World, OBJECT_DAMPING, SETTLE_ANGULAR_DAMPING, SUBSTEPS,
+};
 use crate::render::{label, DrawItem, Frame, Layer};
 use crate::robot::{JointKind, RobotModel};
 use crate::tasks::{layout, sink_pose, Task};
@@ -319,6 +321,7 @@ impl Env {
             world.substep(&self.robot);
         }
         world.lock_tilt(false);
+        world.set_object_angular_damping(SETTLE_ANGULAR_DAMPING);
         for _ in 0..250 {
             world.substep(&self.robot);
         }
@@ -328,6 +331,7 @@ impl Env {
                 world.substep(&self.robot);
             }
         }
+        world.set_object_angular_damping(OBJECT_DAMPING);
         world.robot_collisions(true);
         let settled: Vec<Iso> = (0..world.objects.len())
             .map(|i| world.object_pose(i))

@@ -30,6 +30,17 @@ pub const OBJECT_FRICTION: f32 = 0.5;
 pub const FINGER_FRICTION: f32 = 2.0;
 /// Object linear and angular damping.
 pub const OBJECT_DAMPING: f32 = 0.1;
+/// Object angular damping while the objects settle after their tilt lock is released (then
+/// back to [`OBJECT_DAMPING`]).
+///
+/// rapier has no rolling resistance, and its contacts dissipate little when a curved body rocks:
+/// released from upright, the eggplant (whose underside is a rocker along its length, standing
+/// on two hull vertices) rocks +-10 degrees about its stable tilt without decaying and rolls
+/// down the sink's 3-degree drainboard, 3-6 cm from where SimplerEnv's PhysX leaves it (first-
+/// frame mask IoU 0.08 median over the 12 reference episodes). PhysX's settle ends in the
+/// nearest stable pose; a heavily damped settle finds the same one: 1.4 mm median error and
+/// IoU >= 0.8 in 9 of the 12 episodes, the other tasks unchanged.
+pub const SETTLE_ANGULAR_DAMPING: f32 = 50.0;
 
 const G_ROBOT: Group = Group::GROUP_1;
 const G_OBJECT: Group = Group::GROUP_2;
@@ -360,6 +371,17 @@ impl World {
                         LockedAxes::empty()
                     };
                     b.set_locked_axes(axes, true);
+                }
+            }
+        }
+    }
+
+    /// Sets the angular damping of every dynamic object.
+    pub fn set_object_angular_damping(&mut self, damping: f32) {
+        for o in &self.objects {
+            if let Some(b) = self.world.bodies.get_mut(o.body) {
+                if b.is_dynamic() {
+                    b.set_angular_damping(damping);
                 }
             }
         }

@@ -61,26 +61,25 @@ fn first_frames_match_the_reference_masks_and_depth() {
             }
         }
     }
-    // The eggplant's settled pose depends on rolling in the sink; report, require the rest.
-    let hard: Vec<_> = failures
-        .iter()
-        .filter(|f| !f.starts_with("eggplant"))
-        .collect();
-    assert!(hard.is_empty(), "{failures:?}");
+    // The eggplant's settle is a knife edge (it stands on two hull vertices when released):
+    // in ep5 ours comes to rest 15 degrees off in yaw (IoU 0.75); allow one of its four.
+    let (egg, hard): (Vec<_>, Vec<_>) = failures.iter().partition(|f| f.starts_with("eggplant"));
+    assert!(hard.is_empty() && egg.len() <= 1, "{failures:?}");
 }
 
 #[test]
-fn replayed_reference_rollouts_track_the_tcp() {
+fn replayed_reference_rollouts_track_the_tcp_and_the_success() {
     let Some(root) = st_core::shared::shared_data("simpler_reference/rollouts") else {
         return;
     };
     let Some(mut env) = common::env(false) else {
         return;
     };
+    let (mut agree_all, mut n_all) = (0usize, 0usize);
     for task in Task::ALL {
         let (mut agree, mut n) = (0usize, 0usize);
         let mut medians = Vec::new();
-        for ep in [0usize, 3, 7] {
+        for ep in 0..12 {
             let path = root
                 .join(task.simpler_name())
                 .join(format!("ep{ep:02}.json"));
@@ -133,5 +132,14 @@ fn replayed_reference_rollouts_track_the_tcp() {
             task.alias()
         );
         eprintln!("{}: success agreement {agree}/{n}", task.alias());
+        agree_all += agree;
+        n_all += n;
     }
+    // The bar: the reference's final success reproduced in at least 80 % of rollouts.
+    // (The misses: the two eggplant episodes that roll over in PhysX's settle, and stack
+    // episodes whose cube twists in the grasp, which flips on perturbations of 1e-8 m.)
+    assert!(
+        5 * agree_all >= 4 * n_all,
+        "final success reproduced in {agree_all} of {n_all} rollouts"
+    );
 }
