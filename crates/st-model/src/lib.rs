@@ -31,6 +31,7 @@ pub mod ops;
 pub mod preprocess;
 pub mod processor;
 pub mod prompt;
+pub mod vmath;
 
 pub use checkpoint::{Checkpoint, LoadOptions};
 pub use config::SpatialVlaConfig;

@@ -104,7 +104,7 @@ impl From<candle_nn::Linear> for Linear {
 
 /// `Linear` with bias, loaded from `vb` (`weight` [out, in], `bias` [out]).
 pub fn linear(in_dim: usize, out_dim: usize, vb: VarBuilder) -> candle_core::Result<Linear> {
-    Ok(candle_nn::linear(in_dim, out_dim, vb)?.into())
+    Ok(row_major_rhs(candle_nn::linear(in_dim, out_dim, vb)?)?.into())
 }
 
 /// `Linear` with or without bias.
@@ -114,7 +114,7 @@ pub fn linear_b(
     bias: bool,
     vb: VarBuilder,
 ) -> candle_core::Result<Linear> {
-    Ok(candle_nn::linear_b(in_dim, out_dim, bias, vb)?.into())
+    Ok(row_major_rhs(candle_nn::linear_b(in_dim, out_dim, bias, vb)?)?.into())
 }
 
 /// `Linear` without bias.
@@ -123,7 +123,46 @@ pub fn linear_no_bias(
     out_dim: usize,
     vb: VarBuilder,
 ) -> candle_core::Result<Linear> {
-    Ok(candle_nn::linear_no_bias(in_dim, out_dim, vb)?.into())
+    Ok(row_major_rhs(candle_nn::linear_no_bias(in_dim, out_dim, vb)?)?.into())
+}
+
+/// A loaded (not trainable) f32 or f16 CPU layer with its weight stored transposed: `weight()`
+/// is still `[out, in]`, as a view of `[in, out]` row-major storage, so `x W^T` hands `gemm` a
+/// row-major right-hand side, which it packs by plain copies (the mid-size forward 15 % faster,
+/// BENCHMARKS.md). Costs one transposed copy per weight at load (~3 ns per value). Trainable
+/// weights ([`Var`]s) stay as they are, so that updates reach the layer; so do other dtypes
+/// (no CPU matmul) and other devices (their BLAS takes either layout).
+fn row_major_rhs(l: candle_nn::Linear) -> candle_core::Result<candle_nn::Linear> {
+    let w = l.weight();
+    if w.is_variable() || !w.device().is_cpu() {
+        return Ok(l);
+    }
+    let wt = match w.dtype() {
+        DType::F32 => transposed::<f32>(w)?,
+        DType::F16 => transposed::<half::f16>(w)?,
+        _ => return Ok(l),
+    };
+    Ok(candle_nn::Linear::new(wt.t()?, l.bias().cloned()))
+}
+
+/// The contiguous transpose of a 2-D tensor, in 32 x 32 tiles (2-3x candle's strided copy).
+fn transposed<T: candle_core::WithDType>(w: &Tensor) -> candle_core::Result<Tensor> {
+    const TILE: usize = 32;
+    let (r, c) = w.dims2()?;
+    let v = w.flatten_all()?.to_vec1::<T>()?;
+    let mut o = v.clone();
+    for j0 in (0..c).step_by(TILE) {
+        for i0 in (0..r).step_by(TILE) {
+            let i1 = (i0 + TILE).min(r);
+            for j in j0..(j0 + TILE).min(c) {
+                let src = &v[i0 * c + j..];
+                for (k, d) in o[j * r + i0..j * r + i1].iter_mut().enumerate() {
+                    *d = src[k * c];
+                }
+            }
+        }
+    }
+    Tensor::from_vec(o, (c, r), w.device())
 }
 
 /// Dropout state shared by every adapter of a model: whether training is on, the seed, and a

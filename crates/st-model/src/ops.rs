@@ -67,7 +67,7 @@ pub fn rms_norm(xs: &Tensor, one_plus_w: &Tensor, eps: f64, mode: OpsMode) -> Re
 
 /// `tanh(x / cap) * cap`.
 pub fn soft_cap(xs: &Tensor, cap: f64) -> Result<Tensor> {
-    (xs / cap)?.tanh()? * cap
+    crate::vmath::tanh(&(xs / cap)?)? * cap
 }
 
 /// Non-interleaved rotary embedding of `x` [B, H, T, D] with `cos`/`sin` [T, D/2]

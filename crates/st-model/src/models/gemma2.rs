@@ -245,7 +245,7 @@ impl Mlp {
 
 impl Module for Mlp {
     fn forward(&self, xs: &Tensor) -> Result<Tensor> {
-        let g = self.gate_proj.forward(xs)?.gelu()?;
+        let g = crate::vmath::gelu_tanh(&self.gate_proj.forward(xs)?)?;
         self.down_proj.forward(&(g * self.up_proj.forward(xs)?)?)
     }
 }

@@ -18,45 +18,14 @@ pub(crate) fn linear_nd(l: &Linear, x: &Tensor) -> Result<Tensor> {
     y.reshape(out)
 }
 
-/// GELU on a tensor, computed in plain loops on two threads (candle's CPU GELU is a single
-/// slow thread and cost as much as the matmuls around it): `exact` is the erf form
-/// (`nn.GELU()`), otherwise the tanh approximation (`nn.GELU(approximate="tanh")`).
+/// GELU: `exact` is the erf form (`nn.GELU()`), otherwise the tanh approximation
+/// (`nn.GELU(approximate="tanh")`).
 pub(crate) fn gelu_fast(x: &Tensor, exact: bool) -> Result<Tensor> {
-    let dims = x.dims().to_vec();
-    let mut v = x.flatten_all()?.to_vec1::<f32>()?;
-    let row = *dims.last().unwrap_or(&1);
-    super::fnet::par_rows(&mut v, row.max(1), |_, r| {
-        for e in r.iter_mut() {
-            let x = *e;
-            *e = if exact {
-                0.5 * x * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2))
-            } else {
-                let u = 0.797_884_6 * (x + 0.044_715 * x * x * x);
-                0.5 * x * (1.0 + u.tanh())
-            };
-        }
-    });
-    Tensor::from_vec(v, dims, x.device())
-}
-
-/// The error function in f32 (Abramowitz & Stegun 7.1.26 refined: |error| < 1.2e-7, evaluated
-/// in f64 for the polynomial).
-fn erf(x: f32) -> f32 {
-    // W. J. Cody's rational approximations are overkill here; use the complementary error
-    // function's Chebyshev fit from Numerical Recipes (erfc, fractional error < 1.2e-7).
-    let z = f64::from(x.abs());
-    let t = 1.0 / (1.0 + 0.5 * z);
-    let poly = -z * z - 1.265_512_23
-        + t * (1.000_023_68
-            + t * (0.374_091_96
-                + t * (0.096_784_18
-                    + t * (-0.186_288_06
-                        + t * (0.278_868_07
-                            + t * (-1.135_203_98
-                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
-    let erfc = t * poly.exp();
-    let r = 1.0 - erfc;
-    (if x >= 0.0 { r } else { -r }) as f32
+    if exact {
+        crate::vmath::gelu_erf(x)
+    } else {
+        crate::vmath::gelu_tanh(x)
+    }
 }
 
 /// LayerNorm over the last dimension without affine parameters.

@@ -208,12 +208,11 @@ impl BeitLayer {
             a = a.broadcast_mul(l)?;
         }
         let h = (a + xs)?;
-        let mut m = self.output.forward(
+        let mut m = self.output.forward(&crate::vmath::gelu_erf(
             &self
                 .intermediate
-                .forward(&self.layernorm_after.forward(&h)?)?
-                .gelu_erf()?,
-        )?;
+                .forward(&self.layernorm_after.forward(&h)?)?,
+        )?)?;
         if let Some(l) = &self.lambda_2 {
             m = m.broadcast_mul(l)?;
         }

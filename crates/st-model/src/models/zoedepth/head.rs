@@ -147,7 +147,11 @@ impl ConditionalLogBinomial {
     /// log-binomial distribution, fused per pixel (HF's order of operations).
     fn expected_depth(&self, main: &Tensor, cond: &Tensor, centres: &Tensor) -> Result<Tensor> {
         let x = Tensor::cat(&[main, cond], 1)?;
-        let pt = softplus(&self.conv_b.forward(&self.conv_a.forward(&x)?.gelu_erf()?)?)?;
+        let pt = softplus(
+            &self
+                .conv_b
+                .forward(&crate::vmath::gelu_erf(&self.conv_a.forward(&x)?)?)?,
+        )?;
         let (b, _, h, w) = pt.dims4()?;
         let k = self.lb.len();
         let (ptv, cv) = (host(&pt)?, host(centres)?);

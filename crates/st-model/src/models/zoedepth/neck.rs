@@ -213,7 +213,7 @@ impl Neck {
                     let lin = rp
                         .get(i)
                         .ok_or_else(|| candle_core::Error::Msg("readout project".into()))?;
-                    lin.forward(&cat)?.gelu_erf()?
+                    crate::vmath::gelu_erf(&lin.forward(&cat)?)?
                 }
                 None => tokens,
             };
