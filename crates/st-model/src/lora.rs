@@ -126,13 +126,22 @@ pub fn linear_no_bias(
     Ok(row_major_rhs(candle_nn::linear_no_bias(in_dim, out_dim, vb)?)?.into())
 }
 
+/// candle's `Linear` with bias, its weight stored as [`row_major_rhs`] says.
+pub(crate) fn plain_linear(
+    in_dim: usize,
+    out_dim: usize,
+    vb: VarBuilder,
+) -> candle_core::Result<candle_nn::Linear> {
+    row_major_rhs(candle_nn::linear(in_dim, out_dim, vb)?)
+}
+
 /// A loaded (not trainable) f32 or f16 CPU layer with its weight stored transposed: `weight()`
 /// is still `[out, in]`, as a view of `[in, out]` row-major storage, so `x W^T` hands `gemm` a
 /// row-major right-hand side, which it packs by plain copies (the mid-size forward 15 % faster,
 /// BENCHMARKS.md). Costs one transposed copy per weight at load (~3 ns per value). Trainable
 /// weights ([`Var`]s) stay as they are, so that updates reach the layer; so do other dtypes
 /// (no CPU matmul) and other devices (their BLAS takes either layout).
-fn row_major_rhs(l: candle_nn::Linear) -> candle_core::Result<candle_nn::Linear> {
+pub(crate) fn row_major_rhs(l: candle_nn::Linear) -> candle_core::Result<candle_nn::Linear> {
     let w = l.weight();
     if w.is_variable() || !w.device().is_cpu() {
         return Ok(l);

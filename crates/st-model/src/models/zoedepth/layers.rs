@@ -174,9 +174,9 @@ pub fn upsample2(x: &Tensor) -> Result<Tensor> {
 /// A `Linear` loaded from `vb` (`weight` [out, in], optional `bias`).
 pub fn linear(cin: usize, cout: usize, bias: bool, vb: VarBuilder) -> Result<candle_nn::Linear> {
     if bias {
-        candle_nn::linear(cin, cout, vb)
+        crate::lora::row_major_rhs(candle_nn::linear(cin, cout, vb)?)
     } else {
-        candle_nn::linear_no_bias(cin, cout, vb)
+        crate::lora::row_major_rhs(candle_nn::linear_no_bias(cin, cout, vb)?)
     }
 }
 
