@@ -194,10 +194,14 @@ impl Attention {
         let s = k.dim(2)?;
         let rep = self.heads / self.kv_heads;
         // Grouped queries: [B, kv, rep*T, D] against [B, kv, S, D], no copy of K/V.
-        let qg = q.reshape((b, self.kv_heads, rep * t, hd))?;
-        let att = (qg.matmul(&k.t()?)? * self.scaling)?;
+        // The scaling (and the soft-cap's 1 / cap) applied to the queries, not to the larger
+        // logits: `tanh((q k^T) * scaling / cap) * cap`, one pass over the logits fewer (two
+        // with a soft-cap), equal to float rounding.
+        let q_scale = self.scaling / self.softcap.unwrap_or(1.0);
+        let qg = (q * q_scale)?.reshape((b, self.kv_heads, rep * t, hd))?;
+        let att = qg.matmul(&k.t()?)?;
         let att = match self.softcap {
-            Some(cap) => ops::soft_cap(&att, cap)?,
+            Some(cap) => (crate::vmath::tanh(&att)? * cap)?,
             None => att,
         };
         let att = att.reshape((b, self.heads, t, s))?;

@@ -146,8 +146,9 @@ impl Attention {
         let q = split(self.q_proj.forward(xs)?)?;
         let k = split(self.k_proj.forward(xs)?)?;
         let v = split(self.v_proj.forward(xs)?)?;
-        let scale = (self.head_dim as f64).powf(-0.5);
-        let att = (q.matmul(&k.t()?)? * scale)?;
+        // Scaled queries rather than scaled logits (a smaller tensor; equal to float rounding).
+        let q = (q * (self.head_dim as f64).powf(-0.5))?;
+        let att = q.matmul(&k.t()?)?;
         let att = ops::softmax_last_dim(&att, self.mode)?;
         let out = att.matmul(&v)?.transpose(1, 2)?.reshape((b, n, ()))?;
         self.out_proj.forward(&out)
