@@ -2,7 +2,7 @@
 //! transposed convolution of the reassemble stage, BatchNorm (inference), softplus, and the
 //! bilinear resizes the heads use.
 
-use candle_core::{Result, Tensor};
+use candle_core::{DType, Result, Tensor};
 use candle_nn::VarBuilder;
 
 use crate::interp::{self, Mode};
@@ -64,6 +64,8 @@ impl Conv2d {
                 .map(|i| wm.matmul(&xs.get(i)?.contiguous()?))
                 .collect::<Result<Vec<_>>>()?;
             Tensor::stack(&ys, 0)?.reshape((b, cout, h, w))?
+        } else if self.kernel == 3 && self.stride == 1 && self.padding == 1 {
+            conv3x3_same(x, &self.weight)?
         } else {
             x.contiguous()?
                 .conv2d(&self.weight, self.padding, self.stride, 1, 1)?
@@ -73,6 +75,56 @@ impl Conv2d {
             None => Ok(y),
         }
     }
+}
+
+/// A 3x3 convolution with stride 1 and padding 1 (`weight` [out, in, 3, 3]) as matmuls:
+/// `W [out, in * 9] @ col [in * 9, pixels]`, the `im2col` rows built from whole shifted input
+/// rows (plain copies), over bands of rows so that `col` stays under 32 MB. candle's CPU
+/// `conv2d` gathers every patch value with its own bounds checks (~65 % of ZoeDepth's neck and
+/// heads). Other dtypes and devices take candle's `conv2d`.
+fn conv3x3_same(x: &Tensor, weight: &Tensor) -> Result<Tensor> {
+    let (b, c, h, w) = x.dims4()?;
+    let cout = weight.dim(0)?;
+    if x.dtype() != DType::F32 || !x.device().is_cpu() || weight.dims4()? != (cout, c, 3, 3) {
+        return x.contiguous()?.conv2d(weight, 1, 1, 1, 1);
+    }
+    let wm = weight.reshape((cout, c * 9))?.contiguous()?;
+    let data = x.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+    let hw = h * w;
+    let band = (32 * 1024 * 1024 / (4 * c * 9 * w).max(1)).clamp(1, h);
+    let mut out = vec![0f32; b * cout * hw];
+    for (img, dst) in data
+        .chunks_exact(c * hw)
+        .zip(out.chunks_exact_mut(cout * hw))
+    {
+        for y0 in (0..h).step_by(band) {
+            let rows = band.min(h - y0);
+            let n = rows * w;
+            let mut col = vec![0f32; c * 9 * n];
+            for (k, col_row) in col.chunks_exact_mut(n).enumerate() {
+                let (ci, kh, kw) = (k / 9, (k % 9) / 3, k % 3);
+                let plane = &img[ci * hw..(ci + 1) * hw];
+                for (r, d) in col_row.chunks_exact_mut(w).enumerate() {
+                    // Source row y0 + r + kh - 1; outside the image it stays zero.
+                    let Some(sy) = (y0 + r + kh).checked_sub(1).filter(|&sy| sy < h) else {
+                        continue;
+                    };
+                    let src = &plane[sy * w..(sy + 1) * w];
+                    match kw {
+                        0 => d[1..].copy_from_slice(&src[..w - 1]),
+                        1 => d.copy_from_slice(src),
+                        _ => d[..w - 1].copy_from_slice(&src[1..]),
+                    }
+                }
+            }
+            let col = Tensor::from_vec(col, (c * 9, n), x.device())?;
+            let y = wm.matmul(&col)?.flatten_all()?.to_vec1::<f32>()?;
+            for (co, yrow) in y.chunks_exact(n).enumerate() {
+                dst[co * hw + y0 * w..co * hw + y0 * w + n].copy_from_slice(yrow);
+            }
+        }
+    }
+    Tensor::from_vec(out, (b, cout, h, w), x.device())
 }
 
 /// `nn.ConvTranspose2d` with kernel = stride and no padding: every input pixel becomes one
@@ -203,4 +255,31 @@ pub fn attention(
     }
     let att = candle_nn::ops::softmax_last_dim(&att)?;
     att.matmul(&v)?.transpose(1, 2)?.reshape((b, n, hd))
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use candle_core::Device;
+
+    #[test]
+    fn conv3x3_matches_candles_conv2d() {
+        let d = Device::Cpu;
+        for (b, c, cout, h, w) in [(1, 3, 4, 5, 7), (2, 8, 5, 9, 1), (1, 16, 8, 12, 10)] {
+            let x = Tensor::randn(0f32, 1.0, (b, c, h, w), &d).unwrap();
+            let k = Tensor::randn(0f32, 1.0, (cout, c, 3, 3), &d).unwrap();
+            let ours = conv3x3_same(&x, &k).unwrap();
+            let theirs = x.conv2d(&k, 1, 1, 1, 1).unwrap();
+            assert_eq!(ours.dims(), theirs.dims());
+            let err = (ours - theirs)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .flatten_all()
+                .unwrap();
+            let err = err.max(0).unwrap().to_scalar::<f32>().unwrap();
+            assert!(err < 1e-4, "{b}x{c}x{h}x{w} -> {cout}: {err}");
+        }
+    }
 }
