@@ -156,7 +156,9 @@ fn merged_export_matches_base_plus_adapters_and_loads() {
         .unwrap();
     Adapters::load(&mut again, &run.join("final")).unwrap();
     let r = suffix_logits(&again, &ex, &t.data.intrinsics).unwrap();
-    assert!(max_abs(&adapted, &r) < 1e-6);
+    // The trainer's model runs the differentiable ops, this one the fused ones: equal to float
+    // rounding, as above.
+    assert!(max_abs(&adapted, &r) < 1e-5, "{}", max_abs(&adapted, &r));
     // Loading adapters onto a model with different widths is an error naming the tensor.
     let mut other_cfg = st_model::SpatialVlaConfig::tiny();
     other_cfg.text_config.intermediate_size = 96;
