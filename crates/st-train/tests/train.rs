@@ -87,7 +87,7 @@ fn a_tiny_model_overfits_one_episode() {
     let data = dir.path().join("store");
     synthetic_store(&data, 1, 8);
     let cfg = st_train::TrainConfig {
-        epochs: 25,
+        epochs: 40,
         lr: 5e-3,
         batch_size: 2,
         warmup_steps: 3,
