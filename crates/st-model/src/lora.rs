@@ -154,19 +154,28 @@ pub(crate) fn row_major_rhs(l: candle_nn::Linear) -> candle_core::Result<candle_
     Ok(candle_nn::Linear::new(wt.t()?, l.bias().cloned()))
 }
 
-/// The contiguous transpose of a 2-D tensor, in 32 x 32 tiles (2-3x candle's strided copy).
+/// The contiguous transpose of a 2-D CPU tensor, in 32 x 32 tiles (2-3x candle's strided
+/// copy), read straight from its storage: the only extra memory is the result (the lm_head of
+/// the real model is 2.4 GB in f32).
 fn transposed<T: candle_core::WithDType>(w: &Tensor) -> candle_core::Result<Tensor> {
     const TILE: usize = 32;
+    let w = w.contiguous()?;
     let (r, c) = w.dims2()?;
-    let v = w.flatten_all()?.to_vec1::<T>()?;
-    let mut o = v.clone();
-    for j0 in (0..c).step_by(TILE) {
-        for i0 in (0..r).step_by(TILE) {
-            let i1 = (i0 + TILE).min(r);
-            for j in j0..(j0 + TILE).min(c) {
-                let src = &v[i0 * c + j..];
-                for (k, d) in o[j * r + i0..j * r + i1].iter_mut().enumerate() {
-                    *d = src[k * c];
+    let mut o = vec![T::zero(); r * c];
+    {
+        let (storage, layout) = w.storage_and_layout();
+        let candle_core::Storage::Cpu(cpu) = &*storage else {
+            candle_core::bail!("transposed: expected a CPU tensor");
+        };
+        let v = &cpu.as_slice::<T>()?[layout.start_offset()..layout.start_offset() + r * c];
+        for j0 in (0..c).step_by(TILE) {
+            for i0 in (0..r).step_by(TILE) {
+                let i1 = (i0 + TILE).min(r);
+                for j in j0..(j0 + TILE).min(c) {
+                    let src = &v[i0 * c + j..];
+                    for (k, d) in o[j * r + i0..j * r + i1].iter_mut().enumerate() {
+                        *d = src[k * c];
+                    }
                 }
             }
         }
