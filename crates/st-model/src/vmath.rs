@@ -13,26 +13,17 @@ use candle_core::{CpuStorage, CustomOp1, DType, Layout, Result, Shape, Tensor};
 
 /// `tanh(x)`.
 pub fn tanh(x: &Tensor) -> Result<Tensor> {
-    if x.dtype() != DType::F32 || !x.device().is_cpu() {
-        return x.tanh();
-    }
-    x.contiguous()?.apply_op1(Elementwise::Tanh)
+    Elementwise::Tanh.apply(x)
 }
 
 /// `x * Phi(x)` with the tanh approximation (`gelu_pytorch_tanh`, `nn.GELU(approximate="tanh")`).
 pub fn gelu_tanh(x: &Tensor) -> Result<Tensor> {
-    if x.dtype() != DType::F32 || !x.device().is_cpu() {
-        return x.gelu();
-    }
-    x.contiguous()?.apply_op1(Elementwise::GeluTanh)
+    Elementwise::GeluTanh.apply(x)
 }
 
 /// `x * Phi(x)` with the exact normal CDF (`nn.GELU()`).
 pub fn gelu_erf(x: &Tensor) -> Result<Tensor> {
-    if x.dtype() != DType::F32 || !x.device().is_cpu() {
-        return x.gelu_erf();
-    }
-    x.contiguous()?.apply_op1(Elementwise::GeluErf)
+    Elementwise::GeluErf.apply(x)
 }
 
 /// The custom ops.
@@ -41,6 +32,20 @@ enum Elementwise {
     Tanh,
     GeluTanh,
     GeluErf,
+}
+
+impl Elementwise {
+    /// This op on contiguous f32 CPU tensors, candle's own kernel on anything else.
+    fn apply(self, x: &Tensor) -> Result<Tensor> {
+        if x.dtype() == DType::F32 && x.device().is_cpu() {
+            return x.contiguous()?.apply_op1(self);
+        }
+        match self {
+            Self::Tanh => x.tanh(),
+            Self::GeluTanh => x.gelu(),
+            Self::GeluErf => x.gelu_erf(),
+        }
+    }
 }
 
 impl CustomOp1 for Elementwise {

@@ -113,7 +113,7 @@ impl CorrMlp {
 
     fn forward(&self, x: &Tensor) -> CResult<Tensor> {
         self.fc2
-            .forward(&updateformer::gelu_fast(&self.fc1.forward(x)?, true)?)
+            .forward(&crate::vmath::gelu_erf(&self.fc1.forward(x)?)?)
     }
 }
 

@@ -18,16 +18,6 @@ pub(crate) fn linear_nd(l: &Linear, x: &Tensor) -> Result<Tensor> {
     y.reshape(out)
 }
 
-/// GELU: `exact` is the erf form (`nn.GELU()`), otherwise the tanh approximation
-/// (`nn.GELU(approximate="tanh")`).
-pub(crate) fn gelu_fast(x: &Tensor, exact: bool) -> Result<Tensor> {
-    if exact {
-        crate::vmath::gelu_erf(x)
-    } else {
-        crate::vmath::gelu_tanh(x)
-    }
-}
-
 /// LayerNorm over the last dimension without affine parameters.
 fn norm_plain(x: &Tensor, eps: f32) -> Result<Tensor> {
     let d = x.dim(D::Minus1)?;
@@ -52,7 +42,10 @@ impl Mlp {
     }
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        linear_nd(&self.fc2, &gelu_fast(&linear_nd(&self.fc1, x)?, false)?)
+        linear_nd(
+            &self.fc2,
+            &crate::vmath::gelu_tanh(&linear_nd(&self.fc1, x)?)?,
+        )
     }
 }
 
