@@ -4,7 +4,9 @@
 //! PaliGemma2-style checkpoint (SigLIP-B/16 at 224 + 6-layer Gemma2 of width 1024) that both
 //! sides load; `... -- time DIR REPS` prints the minimum CPU seconds of one forward and of a
 //! 13-token greedy decode; `... -- layers REPS` times one real-size SigLIP-so400m layer and one
-//! Gemma2-2B layer. `tools/bench/forward_torch.py` runs the transformers side and interleaves.
+//! Gemma2-2B layer; `... -- load DIR` loads the checkpoint and prints the load's CPU time and
+//! the process's peak and current resident memory. `tools/bench/forward_torch.py` runs the
+//! transformers side and interleaves.
 
 use std::path::Path;
 
@@ -121,6 +123,35 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 toks[0]
             );
         }
+        Some("load") => {
+            let dir = Path::new(args.get(2).ok_or("load DIR")?);
+            let t0 = cpu_seconds();
+            let ck = Checkpoint::open(dir)?;
+            let m = ck.load_model(&LoadOptions::default())?;
+            let load = cpu_seconds() - t0;
+            let bytes: usize = ck
+                .store
+                .files
+                .iter()
+                .map(|f| f.metadata().map_or(0, |m| m.len() as usize))
+                .sum();
+            let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+            let kb = |key: &str| -> u64 {
+                status
+                    .lines()
+                    .find_map(|l| l.strip_prefix(key))
+                    .and_then(|v| v.split_whitespace().next()?.parse().ok())
+                    .unwrap_or(0)
+            };
+            println!(
+                "{{\"load_cpu_s\": {load:.3}, \"weights_mb\": {:.1}, \"peak_rss_mb\": {:.1}, \"rss_anon_mb\": {:.1}, \"rss_file_mb\": {:.1}, \"layers\": {}}}",
+                bytes as f64 / 1e6,
+                kb("VmHWM:") as f64 / 1e3,
+                kb("RssAnon:") as f64 / 1e3,
+                kb("RssFile:") as f64 / 1e3,
+                m.config().text_config.num_hidden_layers,
+            );
+        }
         Some("layers") => {
             let reps: usize = args.get(2).map_or(Ok(3), |s| s.parse())?;
             let dev = Device::Cpu;
@@ -146,7 +177,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             });
             println!("{{\"siglip_so400m_layer_cpu_s\": {sig:.4}, \"gemma2_2b_layer_t267_cpu_s\": {gem:.4}}}");
         }
-        _ => return Err("usage: bench_forward write DIR | time DIR REPS | layers REPS".into()),
+        _ => {
+            return Err(
+                "usage: bench_forward write DIR | time DIR REPS | load DIR | layers REPS".into(),
+            )
+        }
     }
     Ok(())
 }

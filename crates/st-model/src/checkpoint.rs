@@ -1,7 +1,8 @@
 //! HF checkpoint directories: `config.json`, single or sharded safetensors (with
 //! `model.safetensors.index.json`), memory-mapped, in f32/bf16/f16; optional `tokenizer.json` and
 //! `processor_config.json`. Tensors are validated (present, shape, dtype) as the model asks for
-//! them, and every error names the tensor or file.
+//! them, and every error names the tensor or file. Each tensor is copied once into candle's
+//! storage and its file pages are then released, so a load holds one copy of the weights.
 //!
 //! Name mapping lives in [`resolve_name`]: checkpoints written by transformers 5 drop the
 //! `vision_model.` level (`vision_tower.encoder...`); both layouts load.
@@ -64,6 +65,24 @@ fn mmap_file(path: &Path) -> Result<Mmap> {
         path: path.to_path_buf(),
         source,
     })
+}
+
+/// Drops this process's resident pages of `mm[offset..offset + len]` once a tensor has been
+/// copied out, so loading holds one copy of the weights, not the copy plus the touched file
+/// pages (they stay in the page cache, evictable, and fault back in if read again).
+#[allow(unsafe_code)]
+fn release_pages(mm: &Mmap, offset: usize, len: usize) {
+    #[cfg(unix)]
+    {
+        // SAFETY: the mapping is read-only and file-backed: MADV_DONTNEED cannot discard
+        // writes, and a later read of the range faults the same bytes back in from the file.
+        // No borrow of the range outlives the copy that precedes this call.
+        // A failure only means the pages stay resident, so it is ignored.
+        let _ =
+            unsafe { mm.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, offset, len) };
+    }
+    #[cfg(not(unix))]
+    let _ = (mm, offset, len);
 }
 
 fn candle_dtype(st: &str) -> Option<DType> {
@@ -194,12 +213,15 @@ impl TensorStore {
                 e.dtype
             );
         };
-        let bytes = self
-            .mmaps
-            .get(e.file)
+        let mmap = self.mmaps.get(e.file);
+        let bytes = mmap
             .and_then(|m| m.get(e.start..e.end))
             .ok_or_else(|| candle_core::Error::Msg(format!("tensor `{stored}`: bad offsets")))?;
-        Tensor::from_raw_buffer(bytes, src, &e.shape, dev)?.to_dtype(dtype)
+        let t = Tensor::from_raw_buffer(bytes, src, &e.shape, dev)?;
+        if let Some(m) = mmap {
+            release_pages(m, e.start, e.end - e.start);
+        }
+        t.to_dtype(dtype)
     }
 
     /// Whether `name` (either layout's spelling) is stored.
@@ -419,4 +441,59 @@ pub fn write_tensors(path: &Path, tensors: &BTreeMap<String, Tensor>) -> Result<
     })?;
     st_core::io::write_atomic(path, &bytes)?;
     Ok(())
+}
+
+#[cfg(all(test, target_os = "linux"))]
+mod tests {
+    #![allow(clippy::unwrap_used, reason = "tests panic on failure")]
+
+    use super::*;
+    use crate::config::SpatialVlaConfig;
+
+    /// Resident kB of this process's mappings of `path`, from `/proc/self/smaps`.
+    fn mapped_rss_kb(path: &Path) -> u64 {
+        let smaps = std::fs::read_to_string("/proc/self/smaps").unwrap();
+        let name = path.to_str().unwrap();
+        let mut inside = false;
+        let mut kb = 0;
+        for line in smaps.lines() {
+            let first = line.split_whitespace().next().unwrap_or("");
+            if first.contains('-') && first.chars().all(|c| c.is_ascii_hexdigit() || c == '-') {
+                inside = line.ends_with(name);
+            } else if inside {
+                if let Some(v) = line.strip_prefix("Rss:") {
+                    kb += v.split_whitespace().next().unwrap().parse::<u64>().unwrap();
+                }
+            }
+        }
+        kb
+    }
+
+    #[test]
+    fn loading_leaves_no_second_copy_in_the_mapped_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut cfg = SpatialVlaConfig::tiny();
+        cfg.text_config.vocab_size = 32_768; // a few MB of lm_head and embeddings
+        crate::init::write_random_checkpoint(dir.path(), &cfg, 0, None).unwrap();
+        let ck = Checkpoint::open(dir.path()).unwrap();
+        let file = ck.store.files[0].clone();
+        let size_kb = file.metadata().unwrap().len() / 1024;
+        let head = "language_model.lm_head.weight";
+        let before = ck.store.load(head, DType::F32, &Device::Cpu).unwrap();
+        let model = ck.load_model(&LoadOptions::default()).unwrap();
+        let resident = mapped_rss_kb(&file);
+        assert!(
+            size_kb > 4096,
+            "the checkpoint is too small to tell: {size_kb} kB"
+        );
+        // Only the header's pages (and a page at each tensor's ends at most) may stay mapped in.
+        assert!(
+            resident * 50 < size_kb,
+            "{resident} kB of the {size_kb} kB checkpoint stay resident after the load"
+        );
+        // Dropped pages fault back in with the same bytes.
+        let again = ck.store.load(head, DType::F32, &Device::Cpu).unwrap();
+        assert_eq!(crate::ops::max_abs_diff(&before, &again).unwrap(), 0.0);
+        drop(model);
+    }
 }
