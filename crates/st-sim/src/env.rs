@@ -274,7 +274,8 @@ impl Env {
     }
 
     /// Starts episode `episode_id` (0..24) of `task`: places the robot, drops the objects with
-    /// x/y rotation locked, settles 0.5 s, unlocks, settles 0.5 s (+1.5 s if still moving).
+    /// x/y rotation locked, settles 0.5 s, unlocks and stops them (zero velocities, as
+    /// SimplerEnv does), settles 0.5 s (+1.5 s if still moving).
     /// The layout is fixed by the episode id; `seed` is recorded with the episode (the settle is
     /// deterministic, so equal inputs give bit-identical results).
     pub fn reset(&mut self, task: Task, episode_id: usize, seed: u64) -> Result<Observation> {
@@ -321,6 +322,7 @@ impl Env {
             world.substep(&self.robot);
         }
         world.lock_tilt(false);
+        world.stop_objects();
         world.set_object_angular_damping(SETTLE_ANGULAR_DAMPING);
         for _ in 0..250 {
             world.substep(&self.robot);

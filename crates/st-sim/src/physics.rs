@@ -376,6 +376,19 @@ impl World {
         }
     }
 
+    /// Zeroes the linear and angular velocity of every dynamic object (SimplerEnv does so when
+    /// it unlocks the objects' tilt during the settle).
+    pub fn stop_objects(&mut self) {
+        for o in &self.objects {
+            if let Some(b) = self.world.bodies.get_mut(o.body) {
+                if b.is_dynamic() {
+                    b.set_linvel(Vector::ZERO, true);
+                    b.set_angvel(Vector::ZERO, true);
+                }
+            }
+        }
+    }
+
     /// Sets the angular damping of every dynamic object.
     pub fn set_object_angular_damping(&mut self, damping: f32) {
         for o in &self.objects {

@@ -62,7 +62,7 @@ fn first_frames_match_the_reference_masks_and_depth() {
         }
     }
     // The eggplant's settle is a knife edge (it stands on two hull vertices when released):
-    // in ep5 ours comes to rest 15 degrees off in yaw (IoU 0.75); allow one of its four.
+    // in ep5 ours comes to rest 15 degrees off in yaw (IoU 0.79); allow one of its four.
     let (egg, hard): (Vec<_>, Vec<_>) = failures.iter().partition(|f| f.starts_with("eggplant"));
     assert!(hard.is_empty() && egg.len() <= 1, "{failures:?}");
 }
