@@ -317,13 +317,13 @@ impl Env {
             ));
         }
         world.robot_collisions(false);
+        world.set_object_angular_damping(SETTLE_ANGULAR_DAMPING);
         world.lock_tilt(true);
         for _ in 0..250 {
             world.substep(&self.robot);
         }
         world.lock_tilt(false);
         world.stop_objects();
-        world.set_object_angular_damping(SETTLE_ANGULAR_DAMPING);
         for _ in 0..250 {
             world.substep(&self.robot);
         }

@@ -30,16 +30,20 @@ pub const OBJECT_FRICTION: f32 = 0.5;
 pub const FINGER_FRICTION: f32 = 2.0;
 /// Object linear and angular damping.
 pub const OBJECT_DAMPING: f32 = 0.1;
-/// Object angular damping while the objects settle after their tilt lock is released (then
-/// back to [`OBJECT_DAMPING`]).
+/// Object angular damping while the objects are dropped and settle (then back to
+/// [`OBJECT_DAMPING`]).
 ///
-/// rapier has no rolling resistance, and its contacts dissipate little when a curved body rocks:
-/// released from upright, the eggplant (whose underside is a rocker along its length, standing
-/// on two hull vertices) rocks +-10 degrees about its stable tilt without decaying and rolls
-/// down the sink's 3-degree drainboard, 3-6 cm from where SimplerEnv's PhysX leaves it (first-
-/// frame mask IoU 0.08 median over the 12 reference episodes). PhysX's settle ends in the
-/// nearest stable pose; a heavily damped settle finds the same one: 1.4 mm median error and
-/// IoU >= 0.8 in 9 of the 12 episodes, the other tasks unchanged.
+/// rapier has no rolling or torsional resistance, and its contacts dissipate little when a
+/// curved body rocks or pivots on a vertex:
+/// - released from upright, the eggplant (whose underside is a rocker along its length,
+///   standing on two hull vertices) rocks +-10 degrees about its stable tilt without decaying
+///   and rolls down the sink's 3-degree drainboard, 3-6 cm from where SimplerEnv's PhysX
+///   leaves it (first-frame mask IoU 0.08 median over the 12 reference episodes);
+/// - landing on one vertex with its tilt locked, it can pick up a yaw spin that nothing stops
+///   (60 degrees/s in episode 5, 12 degrees off by the unlock).
+///
+/// PhysX's settle ends in the nearest stable pose; a heavily damped settle finds the same one:
+/// 1.4 mm median error and IoU >= 0.8 in 10 of the 12 episodes, the other tasks unchanged.
 pub const SETTLE_ANGULAR_DAMPING: f32 = 50.0;
 
 const G_ROBOT: Group = Group::GROUP_1;
@@ -209,6 +213,12 @@ impl World {
         // of the 24 episodes (the expert's SR 21/24); 16 hold it (24/24) for 1-2 ms more
         // physics per control step.
         world.integration_parameters.num_solver_iterations = 16;
+        // With one PGS sweep per solver iteration (rapier's default) the fingers' squeeze does
+        // not converge, and a gripped cube creeps in yaw between them: 4 degrees during the close
+        // and 30 by the place in stack ep0, until it drops off the target, where SimplerEnv's
+        // stays within 1.6 degrees; 4 sweeps hold it within 2 degrees (the stack expert's SR
+        // 22/24 -> 24/24, robust to perturbations of the settle) for ~1.5 ms per control step.
+        world.integration_parameters.num_internal_pgs_iterations = 4;
         // Contact recycling keeps points stale by up to 5 cm and clustering moves the impulses out of
         // the manifolds; at the centimetre scale of these objects both make resting bodies creep.
         world.integration_parameters.contact_recycling = false;

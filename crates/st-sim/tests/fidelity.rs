@@ -41,7 +41,7 @@ fn first_frames_match_the_reference_masks_and_depth() {
     let mut failures = Vec::new();
     for task in Task::ALL {
         let mut ious = Vec::new();
-        for ep in [0usize, 1, 5, 10] {
+        for ep in 0..12usize {
             let dir = root.join(task.simpler_name()).join(format!("ep{ep:02}"));
             let obs = env.reset(task, ep, 0).unwrap();
             for l in [2u8, 3] {
@@ -61,10 +61,15 @@ fn first_frames_match_the_reference_masks_and_depth() {
             }
         }
     }
-    // The eggplant's settle is a knife edge (it stands on two hull vertices when released):
-    // in ep5 ours comes to rest 15 degrees off in yaw (IoU 0.79); allow one of its four.
-    let (egg, hard): (Vec<_>, Vec<_>) = failures.iter().partition(|f| f.starts_with("eggplant"));
-    assert!(hard.is_empty() && egg.len() <= 1, "{failures:?}");
+    // In eggplant ep2 and ep3 PhysX's eggplant itself rolls over in the settle (3-4 cm away,
+    // 120-140 degrees over), which a damped settle does not reproduce; every other mask of the
+    // 12 reference episodes of each task must match.
+    let known = |f: &&String| f.starts_with("eggplant ep2 ") || f.starts_with("eggplant ep3 ");
+    let unexpected: Vec<_> = failures.iter().filter(|f| !known(f)).collect();
+    assert!(
+        unexpected.is_empty(),
+        "{unexpected:?} (all misses: {failures:?})"
+    );
 }
 
 #[test]
@@ -136,8 +141,7 @@ fn replayed_reference_rollouts_track_the_tcp_and_the_success() {
         n_all += n;
     }
     // The bar: the reference's final success reproduced in at least 80 % of rollouts.
-    // (The misses: the two eggplant episodes that roll over in PhysX's settle, and stack
-    // episodes whose cube twists in the grasp, which flips on perturbations of 1e-8 m.)
+    // (The misses: the two eggplant episodes that roll over in PhysX's settle.)
     assert!(
         5 * agree_all >= 4 * n_all,
         "final success reproduced in {agree_all} of {n_all} rollouts"
