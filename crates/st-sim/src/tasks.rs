@@ -208,8 +208,11 @@ pub struct Layout {
     pub target: Iso,
 }
 
-/// Drop height of the objects.
-pub const DROP_Z: f64 = 1.37;
+/// How far above the table top the objects are dropped (SimplerEnv: `scene_table_height + 0.5`):
+/// z = 1.37 on the flat table, 1.35 in the sink scene. A PhysX (SAPIEN 2.2.2) re-run of the
+/// eggplant settle reproduces the reference's roll-overs in ep2 and ep3 only from 1.35 (12 of
+/// 12 episodes as in the reference, 10 from 1.37).
+pub const DROP_HEIGHT: f64 = 0.5;
 
 fn corners(half: f64) -> [[f64; 2]; 4] {
     let c = [-0.16, 0.0];
@@ -241,6 +244,7 @@ pub fn layout(task: Task, episode_id: usize) -> Result<Layout> {
     }
     let pi = std::f64::consts::PI;
     let id = Quat::identity();
+    let drop_z = task.table_z() + DROP_HEIGHT;
     Ok(match task {
         Task::Spoon | Task::Carrot => {
             let p = pairs(0.075);
@@ -251,16 +255,16 @@ pub fn layout(task: Task, episode_id: usize) -> Result<Layout> {
                 [yaw(pi), yaw(-pi / 2.0)]
             };
             Layout {
-                source: at(s, DROP_Z, rots[episode_id % 2]),
-                target: at(t, DROP_Z, id),
+                source: at(s, drop_z, rots[episode_id % 2]),
+                target: at(t, drop_z, id),
             }
         }
         Task::Stack => {
             let half = if episode_id < 12 { 0.05 } else { 0.10 };
             let (s, t) = pairs(half)[episode_id % 12];
             Layout {
-                source: at(s, DROP_Z, id),
-                target: at(t, DROP_Z, id),
+                source: at(s, drop_z, id),
+                target: at(t, drop_z, id),
             }
         }
         Task::Eggplant => {
@@ -273,8 +277,8 @@ pub fn layout(task: Task, episode_id: usize) -> Result<Layout> {
             }
             let yaws = [0.0, pi / 4.0, -pi / 4.0];
             Layout {
-                source: at(grid[episode_id / 3], DROP_Z, yaw(yaws[episode_id % 3])),
-                target: at([-0.125, 0.025], DROP_Z, id),
+                source: at(grid[episode_id / 3], drop_z, yaw(yaws[episode_id % 3])),
+                target: at([-0.125, 0.025], drop_z, id),
             }
         }
     })
