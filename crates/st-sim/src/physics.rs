@@ -42,7 +42,8 @@ pub const OBJECT_DAMPING: f32 = 0.1;
 /// - landing on one vertex with its tilt locked, it can pick up a yaw spin that nothing stops
 ///   (60 degrees/s in episode 5, 12 degrees off by the unlock).
 ///
-/// PhysX's settle ends in the nearest stable pose; a heavily damped settle finds the same one:
+/// PhysX's contacts dissipate the rocking, so its settle mostly ends in the nearest stable pose
+/// (in eggplant ep2 and ep3 it creeps over instead); a heavily damped settle finds that pose:
 /// 1.4 mm median error and IoU >= 0.8 in 10 of the 12 episodes, the other tasks unchanged.
 pub const SETTLE_ANGULAR_DAMPING: f32 = 50.0;
 
