@@ -104,7 +104,7 @@ impl From<candle_nn::Linear> for Linear {
 
 /// `Linear` with bias, loaded from `vb` (`weight` [out, in], `bias` [out]).
 pub fn linear(in_dim: usize, out_dim: usize, vb: VarBuilder) -> candle_core::Result<Linear> {
-    Ok(row_major_rhs(candle_nn::linear(in_dim, out_dim, vb)?)?.into())
+    Ok(plain_linear(in_dim, out_dim, true, vb)?.into())
 }
 
 /// `Linear` with or without bias.
@@ -114,7 +114,7 @@ pub fn linear_b(
     bias: bool,
     vb: VarBuilder,
 ) -> candle_core::Result<Linear> {
-    Ok(row_major_rhs(candle_nn::linear_b(in_dim, out_dim, bias, vb)?)?.into())
+    Ok(plain_linear(in_dim, out_dim, bias, vb)?.into())
 }
 
 /// `Linear` without bias.
@@ -123,16 +123,17 @@ pub fn linear_no_bias(
     out_dim: usize,
     vb: VarBuilder,
 ) -> candle_core::Result<Linear> {
-    Ok(row_major_rhs(candle_nn::linear_no_bias(in_dim, out_dim, vb)?)?.into())
+    Ok(plain_linear(in_dim, out_dim, false, vb)?.into())
 }
 
-/// candle's `Linear` with bias, its weight stored as [`row_major_rhs`] says.
+/// candle's `Linear` (with or without bias), its weight stored as [`row_major_rhs`] says.
 pub(crate) fn plain_linear(
     in_dim: usize,
     out_dim: usize,
+    bias: bool,
     vb: VarBuilder,
 ) -> candle_core::Result<candle_nn::Linear> {
-    row_major_rhs(candle_nn::linear(in_dim, out_dim, vb)?)
+    row_major_rhs(candle_nn::linear_b(in_dim, out_dim, bias, vb)?)
 }
 
 /// A loaded (not trainable) f32 or f16 CPU layer with its weight stored transposed: `weight()`
@@ -141,7 +142,7 @@ pub(crate) fn plain_linear(
 /// BENCHMARKS.md). Costs one transposed copy per weight at load (~3 ns per value). Trainable
 /// weights ([`Var`]s) stay as they are, so that updates reach the layer; so do other dtypes
 /// (no CPU matmul) and other devices (their BLAS takes either layout).
-pub(crate) fn row_major_rhs(l: candle_nn::Linear) -> candle_core::Result<candle_nn::Linear> {
+fn row_major_rhs(l: candle_nn::Linear) -> candle_core::Result<candle_nn::Linear> {
     let w = l.weight();
     if w.is_variable() || !w.device().is_cpu() {
         return Ok(l);

@@ -373,39 +373,33 @@ impl World {
 
     /// Locks or unlocks the x/y rotations of every dynamic object (the settle procedure).
     pub fn lock_tilt(&mut self, locked: bool) {
-        for o in &self.objects {
-            if let Some(b) = self.world.bodies.get_mut(o.body) {
-                if b.is_dynamic() {
-                    let axes = if locked {
-                        LockedAxes::ROTATION_LOCKED_X | LockedAxes::ROTATION_LOCKED_Y
-                    } else {
-                        LockedAxes::empty()
-                    };
-                    b.set_locked_axes(axes, true);
-                }
-            }
-        }
+        let axes = if locked {
+            LockedAxes::ROTATION_LOCKED_X | LockedAxes::ROTATION_LOCKED_Y
+        } else {
+            LockedAxes::empty()
+        };
+        self.for_each_dynamic_object(|b| b.set_locked_axes(axes, true));
     }
 
     /// Zeroes the linear and angular velocity of every dynamic object (SimplerEnv does so when
     /// it unlocks the objects' tilt during the settle).
     pub fn stop_objects(&mut self) {
-        for o in &self.objects {
-            if let Some(b) = self.world.bodies.get_mut(o.body) {
-                if b.is_dynamic() {
-                    b.set_linvel(Vector::ZERO, true);
-                    b.set_angvel(Vector::ZERO, true);
-                }
-            }
-        }
+        self.for_each_dynamic_object(|b| {
+            b.set_linvel(Vector::ZERO, true);
+            b.set_angvel(Vector::ZERO, true);
+        });
     }
 
     /// Sets the angular damping of every dynamic object.
     pub fn set_object_angular_damping(&mut self, damping: f32) {
+        self.for_each_dynamic_object(|b| b.set_angular_damping(damping));
+    }
+
+    fn for_each_dynamic_object(&mut self, mut f: impl FnMut(&mut RigidBody)) {
         for o in &self.objects {
             if let Some(b) = self.world.bodies.get_mut(o.body) {
                 if b.is_dynamic() {
-                    b.set_angular_damping(damping);
+                    f(b);
                 }
             }
         }

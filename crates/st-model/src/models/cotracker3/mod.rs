@@ -106,8 +106,8 @@ struct CorrMlp {
 impl CorrMlp {
     fn new(inp: usize, vb: &VarBuilder) -> CResult<Self> {
         Ok(Self {
-            fc1: crate::lora::plain_linear(inp, 384, vb.pp("fc1"))?,
-            fc2: crate::lora::plain_linear(384, 256, vb.pp("fc2"))?,
+            fc1: crate::lora::plain_linear(inp, 384, true, vb.pp("fc1"))?,
+            fc2: crate::lora::plain_linear(384, 256, true, vb.pp("fc2"))?,
         })
     }
 

@@ -36,8 +36,8 @@ struct Mlp {
 impl Mlp {
     fn new(dim: usize, hidden: usize, vb: &VarBuilder) -> Result<Self> {
         Ok(Self {
-            fc1: crate::lora::plain_linear(dim, hidden, vb.pp("fc1"))?,
-            fc2: crate::lora::plain_linear(hidden, dim, vb.pp("fc2"))?,
+            fc1: crate::lora::plain_linear(dim, hidden, true, vb.pp("fc1"))?,
+            fc2: crate::lora::plain_linear(hidden, dim, true, vb.pp("fc2"))?,
         })
     }
 
@@ -61,9 +61,9 @@ struct Attention {
 impl Attention {
     fn new(dim: usize, heads: usize, vb: &VarBuilder) -> Result<Self> {
         Ok(Self {
-            to_q: crate::lora::plain_linear(dim, dim, vb.pp("to_q"))?,
-            to_kv: crate::lora::plain_linear(dim, 2 * dim, vb.pp("to_kv"))?,
-            to_out: crate::lora::plain_linear(dim, dim, vb.pp("to_out"))?,
+            to_q: crate::lora::plain_linear(dim, dim, true, vb.pp("to_q"))?,
+            to_kv: crate::lora::plain_linear(dim, 2 * dim, true, vb.pp("to_kv"))?,
+            to_out: crate::lora::plain_linear(dim, dim, true, vb.pp("to_out"))?,
             heads,
         })
     }
@@ -212,10 +212,11 @@ impl EfficientUpdateFormer {
             input_transform: crate::lora::plain_linear(
                 cfg.input_dim(),
                 d,
+                true,
                 vb.pp("input_transform"),
             )?,
-            flow_head: crate::lora::plain_linear(d, 2, vb.pp("flow_head"))?,
-            vis_conf_head: crate::lora::plain_linear(d, 2, vb.pp("vis_conf_head"))?,
+            flow_head: crate::lora::plain_linear(d, 2, true, vb.pp("flow_head"))?,
+            vis_conf_head: crate::lora::plain_linear(d, 2, true, vb.pp("vis_conf_head"))?,
             virual_tracks: vb.get((1, cfg.num_virtual_tracks, 1, d), "virual_tracks")?,
             time_blocks: blocks("time_blocks", cfg.time_depth)?,
             space_virtual_blocks: blocks("space_virtual_blocks", cfg.space_depth)?,

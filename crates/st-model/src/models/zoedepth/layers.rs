@@ -224,13 +224,7 @@ pub fn upsample2(x: &Tensor) -> Result<Tensor> {
 }
 
 /// A `Linear` loaded from `vb` (`weight` [out, in], optional `bias`).
-pub fn linear(cin: usize, cout: usize, bias: bool, vb: VarBuilder) -> Result<candle_nn::Linear> {
-    if bias {
-        crate::lora::row_major_rhs(candle_nn::linear(cin, cout, vb)?)
-    } else {
-        crate::lora::row_major_rhs(candle_nn::linear_no_bias(cin, cout, vb)?)
-    }
-}
+pub(crate) use crate::lora::plain_linear as linear;
 
 /// Multi-head scaled dot-product attention of `[B, N, H*d]` projections, plus an optional
 /// additive bias broadcast to `[B, H, N, N]`.
