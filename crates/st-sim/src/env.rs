@@ -210,7 +210,7 @@ impl Env {
                         let a = -j.axis;
                         finger_shape(p, [a.x as f32, a.y as f32, a.z as f32])
                     }
-                    _ => compound_shape(p),
+                    _ => compound_shape(p, true),
                 },
             )
             .collect();
@@ -256,12 +256,18 @@ impl Env {
         self.cfg.render = on;
     }
 
-    fn object(&mut self, name: &str) -> Result<Arc<LoadedObject>> {
+    /// Loads (once) the model `name` that enters the scene as `kind`. A dynamic object collides
+    /// with its pieces as PhysX cooks them; fixed scenery (the sink) with their full hulls: its
+    /// cooked pieces hold the eggplant task's basket target up on the basket's rims, 17 mm from
+    /// the reference's settled target, in a PhysX re-run as here, while the full hulls let it
+    /// slide in as the reference's does (6 mm).
+    fn object(&mut self, name: &str, kind: BodyKind) -> Result<Arc<LoadedObject>> {
         if let Some(o) = self.objects.get(name) {
             return Ok(o.clone());
         }
         let model = load_object(&self.cfg.assets, &self.info, name)?;
-        let shape = compound_shape(&model.collision).ok_or_else(|| SimError::Asset {
+        let cook = kind == BodyKind::Dynamic;
+        let shape = compound_shape(&model.collision, cook).ok_or_else(|| SimError::Asset {
             path: match &self.cfg.assets {
                 AssetSource::Folder(r) => r.join("custom/models").join(name).join("collision.obj"),
                 AssetSource::Primitives => name.into(),
@@ -281,10 +287,10 @@ impl Env {
     pub fn reset(&mut self, task: Task, episode_id: usize, seed: u64) -> Result<Observation> {
         let lay = layout(task, episode_id)?;
         let (src_name, tgt_name) = task.models();
-        let src = self.object(src_name)?;
-        let tgt = self.object(tgt_name)?;
+        let src = self.object(src_name, BodyKind::Dynamic)?;
+        let tgt = self.object(tgt_name, BodyKind::Dynamic)?;
         let sink = if task.is_sink() {
-            Some(self.object("sink")?)
+            Some(self.object("sink", BodyKind::Fixed)?)
         } else {
             None
         };

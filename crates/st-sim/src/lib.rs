@@ -16,6 +16,7 @@
 pub mod adapter;
 pub mod assets;
 pub mod camera;
+pub mod cooking;
 pub mod env;
 pub mod error;
 pub mod expert;

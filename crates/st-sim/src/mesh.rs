@@ -1,6 +1,7 @@
 //! Triangle meshes for rendering (positions, texture coordinates, a texture or a flat colour) and
 //! their loading from COLLADA / OBJ / STL files with `mesh-loader`.
 
+use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -231,9 +232,10 @@ pub fn load_visual(path: &Path, fallback_color: [f32; 3]) -> Result<Vec<RenderMe
     Ok(out)
 }
 
-/// Loads the convex pieces of a collision file: one point set per `o`/`g` object of an OBJ file
-/// (each piece is a convex hull, as SAPIEN's `add_multiple_collisions_from_file` reads them), or
-/// one per mesh of other formats.
+/// Loads the convex pieces of a collision file as SAPIEN's `add_multiple_collisions_from_file`
+/// reads them: one point set per connected part (faces sharing a vertex position) of each
+/// `o`/`g` object of an OBJ file, or one per mesh of other formats. The bridge spoon's single
+/// object is four parts, and its one hull would fill the bowl.
 pub fn load_collision_pieces(path: &Path) -> Result<Vec<Vec<[f32; 3]>>> {
     let is_obj = path
         .extension()
@@ -267,7 +269,7 @@ fn obj_pieces(path: &Path) -> Result<Vec<Vec<[f32; 3]>>> {
         message: format!("line {line}: {what}"),
     };
     let mut verts: Vec<[f32; 3]> = Vec::new();
-    let mut groups: Vec<Vec<usize>> = vec![Vec::new()];
+    let mut groups: Vec<Vec<Vec<usize>>> = vec![Vec::new()];
     for (ln, line) in text.lines().enumerate() {
         let mut it = line.split_whitespace();
         match it.next() {
@@ -285,6 +287,7 @@ fn obj_pieces(path: &Path) -> Result<Vec<Vec<[f32; 3]>>> {
                 groups.push(Vec::new());
             }
             Some("f") => {
+                let mut face = Vec::new();
                 for tok in it {
                     let i: i64 = tok
                         .split('/')
@@ -295,20 +298,96 @@ fn obj_pieces(path: &Path) -> Result<Vec<Vec<[f32; 3]>>> {
                     if idx < 0 || idx as usize >= verts.len() {
                         return Err(bad(ln + 1, "face index out of range"));
                     }
-                    if let Some(g) = groups.last_mut() {
-                        g.push(idx as usize);
-                    }
+                    face.push(idx as usize);
+                }
+                if let Some(g) = groups.last_mut() {
+                    g.push(face);
                 }
             }
             _ => {}
         }
     }
     Ok(groups
-        .into_iter()
-        .map(|mut g| {
-            g.sort_unstable();
-            g.dedup();
-            g.into_iter().map(|i| verts[i]).collect()
-        })
+        .iter()
+        .flat_map(|faces| connected_parts(&verts, faces))
         .collect())
+}
+
+/// The vertex sets of the connected parts of one object's faces (each face a list of vertex
+/// indices); vertices at the same position connect.
+fn connected_parts(verts: &[[f32; 3]], faces: &[Vec<usize>]) -> Vec<Vec<[f32; 3]>> {
+    let mut welded: HashMap<[u32; 3], usize> = HashMap::new();
+    let mut positions: Vec<[f32; 3]> = Vec::new();
+    let mut id = |i: usize| {
+        let v = verts[i];
+        *welded.entry(v.map(f32::to_bits)).or_insert_with(|| {
+            positions.push(v);
+            positions.len() - 1
+        })
+    };
+    let faces: Vec<Vec<usize>> = faces
+        .iter()
+        .map(|f| f.iter().map(|&i| id(i)).collect())
+        .collect();
+    let mut parent: Vec<usize> = (0..positions.len()).collect();
+    fn root(parent: &mut [usize], mut x: usize) -> usize {
+        while parent[x] != x {
+            parent[x] = parent[parent[x]];
+            x = parent[x];
+        }
+        x
+    }
+    for f in &faces {
+        for &i in f.iter().skip(1) {
+            let (a, b) = (root(&mut parent, i), root(&mut parent, f[0]));
+            parent[a] = b;
+        }
+    }
+    let mut part_of: HashMap<usize, usize> = HashMap::new();
+    let mut parts: Vec<Vec<[f32; 3]>> = Vec::new();
+    for (i, v) in positions.iter().enumerate() {
+        let r = root(&mut parent, i);
+        let k = *part_of.entry(r).or_insert_with(|| {
+            parts.push(Vec::new());
+            parts.len() - 1
+        });
+        parts[k].push(*v);
+    }
+    parts
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_obj_object_splits_into_its_connected_parts() {
+        // Object `a`: a tetrahedron whose faces repeat its corners (welded: one part) and a
+        // second tetrahedron apart from it; object `b`: one tetrahedron.
+        let mut obj = String::from("o a\n");
+        let tet = |o: f32| {
+            [
+                [0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [0.0, 0.0, 1.0],
+            ]
+            .map(|v: [f32; 3]| format!("v {} {} {}\n", v[0] + o, v[1], v[2]))
+            .concat()
+        };
+        obj += &tet(0.0);
+        obj += &tet(0.0);
+        obj += "f 1 2 3\nf 5 6 8\nf 1 3 4\n";
+        obj += &tet(5.0);
+        obj += "f 9 10 11\nf 9 11 12\n";
+        obj += "o b\n";
+        obj += &tet(10.0);
+        obj += "f 13 14 15\nf 13 15 16\n";
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("collision.obj");
+        std::fs::write(&path, obj).unwrap();
+        let pieces = load_collision_pieces(&path).unwrap();
+        let xs: Vec<(usize, f32)> = pieces.iter().map(|p| (p.len(), p[0][0])).collect();
+        assert_eq!(xs, vec![(4, 0.0), (4, 5.0), (4, 10.0)]);
+    }
 }

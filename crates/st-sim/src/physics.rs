@@ -6,6 +6,7 @@
 use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::prelude::*;
 
+use crate::cooking::cooked_hull_points;
 use crate::math::{Iso, Quat, V3};
 use crate::robot::RobotModel;
 
@@ -44,7 +45,11 @@ pub const OBJECT_DAMPING: f32 = 0.1;
 ///
 /// PhysX's contacts dissipate the rocking, so its settle mostly ends in the nearest stable pose
 /// (in eggplant ep2 and ep3 it creeps over instead); a heavily damped settle finds that pose:
-/// 1.4 mm median error and IoU >= 0.8 in 10 of the 12 episodes, the other tasks unchanged.
+/// with the cooked hull ([`crate::cooking`]) within 0.2-0.5 mm of the reference's in 9 of the
+/// 12 episodes (1.0 mm in episode 4), the other tasks unchanged. Damping only the spin about
+/// the vertical (a torsional-friction stand-in, 100/s) plus a weak isotropic damping (2/s) does
+/// roll ep2 and ep3 over as PhysX does, but ep5 too, and its neighbours (1.5/s, 2.5/s, or
+/// 80/s about the vertical) keep ep2 or ep3 upright again: no damping rolls exactly PhysX's.
 pub const SETTLE_ANGULAR_DAMPING: f32 = 50.0;
 
 const G_ROBOT: Group = Group::GROUP_1;
@@ -78,10 +83,18 @@ pub fn from_rapier(p: &Pose) -> Iso {
     )
 }
 
-/// A convex-compound shape built once per model from its pieces.
-pub fn compound_shape(pieces: &[Vec<[f32; 3]>]) -> Option<SharedShape> {
+/// A convex-compound shape built once per model from its pieces: each piece's hull as PhysX
+/// cooks it ([`cooked_hull_points`]) when `cook` is set, else its full convex hull.
+pub fn compound_shape(pieces: &[Vec<[f32; 3]>], cook: bool) -> Option<SharedShape> {
     let mut parts = Vec::new();
     for p in pieces {
+        let cooked;
+        let p = if cook {
+            cooked = cooked_hull_points(p);
+            &cooked
+        } else {
+            p
+        };
         let pts: Vec<Vector> = p.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
         if let Some(s) = SharedShape::convex_hull(&pts) {
             parts.push((Pose::identity(), s));
@@ -112,7 +125,7 @@ const PAD_TOLERANCE: f32 = 5e-5;
 pub fn finger_shape(pieces: &[Vec<[f32; 3]>], inward: [f32; 3]) -> Option<SharedShape> {
     let d = Vector::new(inward[0], inward[1], inward[2]).normalize_or_zero();
     if d == Vector::ZERO {
-        return compound_shape(pieces);
+        return compound_shape(pieces, true);
     }
     // The two link axes across `inward` (it is along a link axis for the WidowX).
     let k = (0..3)
