@@ -1,7 +1,8 @@
 //! Fidelity figures against `shared/data/simpler_reference` for BENCHMARKS.md: per task, the
 //! first-frame mask IoU and median depth error of source and target over the 12 reference
 //! episodes, replayed-rollout TCP error and final-success agreement, and side-by-side pictures
-//! (ours left, reference right) written to `docs/sim/`.
+//! (ours left, reference right) written to `docs/sim/`; per episode, on stderr, how far our
+//! settled source lies from the reference's.
 //!
 //! `cargo run --release -p st-sim --example fidelity_report -- [OUT_DIR]`
 #![allow(
@@ -22,6 +23,25 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
+}
+
+/// Distance (m) and angle (degrees) of our settled source pose from the reference's.
+fn settle_error(ours: &st_sim::math::Iso, dir: &std::path::Path) -> (f64, f64) {
+    let text = std::fs::read_to_string(dir.join("state.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let pose = &v["source"]["pose_world"];
+    let f = |k: &str, i: usize| pose[k][i].as_f64().unwrap();
+    let p = nalgebra::Vector3::new(f("p", 0), f("p", 1), f("p", 2));
+    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        f("q_wxyz", 0),
+        f("q_wxyz", 1),
+        f("q_wxyz", 2),
+        f("q_wxyz", 3),
+    ));
+    (
+        (ours.translation.vector - p).norm(),
+        ours.rotation.angle_to(&q).to_degrees(),
+    )
 }
 
 fn main() {
@@ -68,6 +88,14 @@ fn main() {
                 iou_v.push(i as f64 / u.max(1) as f64);
                 d_v.push(median(errs));
             }
+            let (dp, da) = settle_error(&env.state().unwrap().source, &dir);
+            eprintln!(
+                "{} ep{ep:02}: source IoU {:.3}, settled {:.1} mm / {:.1} deg from the reference",
+                task.alias(),
+                siou[ep],
+                dp * 1e3,
+                da
+            );
             if ep == 0 {
                 let r = st_core::io::load_rgb(&dir.join("rgb.png")).unwrap();
                 let (w, h) = (320usize, 240usize);
