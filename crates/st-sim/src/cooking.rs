@@ -3,10 +3,10 @@
 //! PhysX does not collide with the convex hull of a piece's points but with its quickhull cooked
 //! at `PxCookingParams::planeTolerance` (0.7 mm): starting from a tetrahedron of extreme points,
 //! the point farthest outside the hull so far is added while one lies more than the tolerance
-//! outside; the rest are dropped. The eggplant's 257 hull vertices cook to 110, the sink's
-//! 9534 (82 pieces) to 1537: flat facets where the full hull has a fine rocker, which decides
-//! where the eggplant comes to rest (settled 1-2 mm off the reference with the full hull, 0.2-0.3
-//! mm with the cooked one).
+//! outside; the rest are dropped. PhysX 4.1 (SAPIEN 2.2.2) cooks the eggplant's 257 hull
+//! vertices to 110 (this module: 112), the sink's 9534 (82 pieces) to 1537: flat facets where
+//! the full hull has a fine rocker, which decides where the eggplant comes to rest (settled
+//! 1.2-2.1 mm from the reference with the full hull, 0.2-0.5 mm with the cooked one).
 
 use rapier3d::math::Vector;
 use rapier3d::parry::transformation::try_convex_hull;
