@@ -11,30 +11,14 @@
 use rapier3d::math::Vector;
 use rapier3d::parry::transformation::try_convex_hull;
 
+use crate::math::V3;
+
 /// PhysX's default `PxCookingParams::planeTolerance` (metres).
 pub const PLANE_TOLERANCE: f64 = 0.0007;
 
-type P = [f64; 3];
-
-fn sub(a: P, b: P) -> P {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn dot(a: P, b: P) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-fn cross(a: P, b: P) -> P {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-/// PhysX's initial simplex: the extremes of the widest axis, the point farthest from their
-/// line, the point farthest from that plane (`None` when the points are degenerate).
-fn simplex(p: &[P], tolerance: f64) -> Option<[usize; 4]> {
+/// Indices of the lowest and highest point along each axis (the first found, as PhysX's
+/// `computeMinMaxVerts` picks them).
+fn extremes(p: &[V3]) -> ([usize; 3], [usize; 3]) {
     let (mut lo, mut hi) = ([0usize; 3], [0usize; 3]);
     for (i, v) in p.iter().enumerate() {
         for k in 0..3 {
@@ -45,18 +29,24 @@ fn simplex(p: &[P], tolerance: f64) -> Option<[usize; 4]> {
             }
         }
     }
-    let axis = (0..3)
-        .max_by(|&a, &b| (p[hi[a]][a] - p[lo[a]][a]).total_cmp(&(p[hi[b]][b] - p[lo[b]][b])))?;
+    (lo, hi)
+}
+
+/// PhysX's initial simplex: the extremes of the widest axis, the point farthest from their
+/// line, the point farthest from that plane (`None` when the points are degenerate).
+fn simplex(p: &[V3], (lo, hi): ([usize; 3], [usize; 3]), tolerance: f64) -> Option<[usize; 4]> {
+    let extent = |k: usize| p[hi[k]][k] - p[lo[k]][k];
+    let axis = (0..3).max_by(|&a, &b| extent(a).total_cmp(&extent(b)))?;
     let (s0, s1) = (hi[axis], lo[axis]);
-    let u = sub(p[s1], p[s0]);
-    let ul = dot(u, u).sqrt();
+    let u = p[s1] - p[s0];
+    let ul = u.norm();
     if ul <= tolerance {
         return None;
     }
-    let u = u.map(|c| c / ul);
-    let farthest = |score: &dyn Fn(P) -> f64, skip: &[usize]| {
+    let u = u / ul;
+    let farthest = |score: &dyn Fn(&V3) -> f64, skip: &[usize]| {
         let mut best = (0.0, None);
-        for (i, &v) in p.iter().enumerate() {
+        for (i, v) in p.iter().enumerate() {
             let s = score(v);
             if s > best.0 && !skip.contains(&i) {
                 best = (s, Some(i));
@@ -64,16 +54,11 @@ fn simplex(p: &[P], tolerance: f64) -> Option<[usize; 4]> {
         }
         best
     };
-    let (d2, s2) = farthest(
-        &|v| dot(cross(u, sub(v, p[s0])), cross(u, sub(v, p[s0]))),
-        &[s0, s1],
-    );
+    let (d2, s2) = farthest(&|v| u.cross(&(v - p[s0])).norm_squared(), &[s0, s1]);
     let s2 = s2.filter(|_| d2.sqrt() > tolerance)?;
-    let n = cross(u, sub(p[s2], p[s0]));
-    let nl = dot(n, n).sqrt();
-    let n = n.map(|c| c / nl);
-    let d0 = dot(p[s2], n);
-    let (d3, s3) = farthest(&|v| (dot(v, n) - d0).abs(), &[s0, s1, s2]);
+    let n = u.cross(&(p[s2] - p[s0])).normalize();
+    let d0 = p[s2].dot(&n);
+    let (d3, s3) = farthest(&|v| (v.dot(&n) - d0).abs(), &[s0, s1, s2]);
     let s3 = s3.filter(|_| d3 > tolerance)?;
     Some([s0, s1, s2, s3])
 }
@@ -82,66 +67,60 @@ fn simplex(p: &[P], tolerance: f64) -> Option<[usize; 4]> {
 /// they span no volume.
 #[must_use]
 pub fn cooked_hull_points(points: &[[f32; 3]]) -> Vec<[f32; 3]> {
-    let p: Vec<P> = points.iter().map(|v| v.map(f64::from)).collect();
+    let p: Vec<V3> = points.iter().map(|v| V3::from(v.map(f64::from))).collect();
     if p.len() < 4 {
         return points.to_vec();
     }
-    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-    for v in &p {
-        for k in 0..3 {
-            lo[k] = lo[k].min(v[k]);
-            hi[k] = hi[k].max(v[k]);
-        }
-    }
-    let size = 0.5 * (0..3).map(|k| hi[k] - lo[k]).sum::<f64>();
+    let (lo, hi) = extremes(&p);
+    let size = 0.5 * (0..3).map(|k| p[hi[k]][k] - p[lo[k]][k]).sum::<f64>();
     // PhysX scales both tolerances by the size when it exceeds one metre.
     let tolerance = 3.0 * f64::from(f32::EPSILON) * size.max(1.0);
     let plane_tolerance = PLANE_TOLERANCE * size.max(1.0);
-    let Some(start) = simplex(&p, tolerance) else {
+    let Some(start) = simplex(&p, (lo, hi), tolerance) else {
         return points.to_vec();
     };
     let mut kept: Vec<usize> = start.to_vec();
     let mut candidates: Vec<usize> = (0..p.len()).filter(|i| !kept.contains(i)).collect();
-    let as_vector = |i: &usize| Vector::new(points[*i][0], points[*i][1], points[*i][2]);
     loop {
-        let pts: Vec<Vector> = kept.iter().map(as_vector).collect();
+        let pts: Vec<Vector> = kept
+            .iter()
+            .map(|&i| Vector::new(points[i][0], points[i][1], points[i][2]))
+            .collect();
         let Ok((verts, tris)) = try_convex_hull(&pts) else {
             return points.to_vec();
         };
-        let vf: Vec<P> = verts
+        let vf: Vec<V3> = verts
             .iter()
-            .map(|v| [f64::from(v.x), f64::from(v.y), f64::from(v.z)])
+            .map(|v| V3::new(f64::from(v.x), f64::from(v.y), f64::from(v.z)))
             .collect();
-        let planes: Vec<(P, f64)> = tris
+        let planes: Vec<(V3, f64)> = tris
             .iter()
             .filter_map(|t| {
                 let [a, b, c] = t.map(|i| vf[i as usize]);
-                let n = cross(sub(b, a), sub(c, a));
-                let l = dot(n, n).sqrt();
+                let n = (b - a).cross(&(c - a));
+                let l = n.norm();
                 (l > 0.0).then(|| {
-                    let n = n.map(|x| x / l);
-                    (n, dot(n, a))
+                    let n = n / l;
+                    (n, n.dot(&a))
                 })
             })
             .collect();
-        let outside = |v: P| {
+        let outside = |v: &V3| {
             planes
                 .iter()
-                .map(|(n, d)| dot(*n, v) - d)
+                .map(|(n, d)| n.dot(v) - d)
                 .fold(f64::NEG_INFINITY, f64::max)
         };
-        let dist: Vec<f64> = candidates.iter().map(|&i| outside(p[i])).collect();
-        let mut next = None;
-        let mut keep = Vec::with_capacity(candidates.len());
-        for (&i, &d) in candidates.iter().zip(&dist) {
-            if d > plane_tolerance {
-                keep.push(i);
-                if next.is_none_or(|(_, best)| d > best) {
-                    next = Some((i, d));
-                }
+        // Points within the tolerance of the hull so far are dropped for good (the hull only
+        // grows); the farthest of the rest joins it.
+        let mut next: Option<(usize, f64)> = None;
+        candidates.retain(|&i| {
+            let d = outside(&p[i]);
+            if d > plane_tolerance && next.is_none_or(|(_, best)| d > best) {
+                next = Some((i, d));
             }
-        }
-        candidates = keep;
+            d > plane_tolerance
+        });
         let Some((i, _)) = next else {
             return verts.iter().map(|v| [v.x, v.y, v.z]).collect();
         };
