@@ -4,7 +4,7 @@ writes the cooked pieces (one `o` object per piece, triangulated) to OUT/<model>
 an assets folder st-sim can load with `--assets` after copying the rest of the assets in. The
 reference for st-sim's `mesh::load_collision_pieces` (the split) and `cooking` (the hulls).
 
-    /tmp/sapenv/bin/python tools/physx/dump_cooked.py OUT eggplant sink ...   (setup: settle_eggplant.py)
+    /tmp/sapenv/bin/python tools/physx/dump_cooked.py OUT eggplant sink ...   (setup: settle.py)
 """
 import os
 import sys

@@ -15,7 +15,8 @@ use crate::math::{to_pose, Iso, Quat, V3};
 use crate::mesh::RenderMesh;
 use crate::metrics::{bbox_world, finger_flag, moved_flags, OnTarget, StepFlags};
 use crate::physics::{
-    compound_shape, finger_shape, BodyKind, World, OBJECT_DAMPING, SETTLE_ANGULAR_DAMPING, SUBSTEPS,
+    compound_shape, finger_shape, BodyKind, World, DROP_ANGULAR_DAMPING, EPISODE_SOLVER,
+    OBJECT_DAMPING, SETTLE_SOLVER, SUBSTEPS,
 };
 use crate::render::{label, DrawItem, Frame, Layer};
 use crate::robot::{JointKind, RobotModel};
@@ -281,7 +282,8 @@ impl Env {
 
     /// Starts episode `episode_id` (0..24) of `task`: places the robot, drops the objects with
     /// x/y rotation locked, settles 0.5 s, unlocks and stops them (zero velocities, as
-    /// SimplerEnv does), settles 0.5 s (+1.5 s if still moving).
+    /// SimplerEnv does), settles 0.5 s under PhysX's solver scheme ([`SETTLE_SOLVER`]), +1.5 s if
+    /// the objects' speeds sum to more than 1 mm/s or 0.01 rad/s.
     /// The layout is fixed by the episode id; `seed` is recorded with the episode (the settle is
     /// deterministic, so equal inputs give bit-identical results).
     pub fn reset(&mut self, task: Task, episode_id: usize, seed: u64) -> Result<Observation> {
@@ -323,23 +325,25 @@ impl Env {
             ));
         }
         world.robot_collisions(false);
-        world.set_object_angular_damping(SETTLE_ANGULAR_DAMPING);
+        world.set_object_angular_damping(DROP_ANGULAR_DAMPING);
         world.lock_tilt(true);
         for _ in 0..250 {
             world.substep(&self.robot);
         }
         world.lock_tilt(false);
         world.stop_objects();
+        world.set_object_angular_damping(OBJECT_DAMPING);
+        world.set_solver(SETTLE_SOLVER);
         for _ in 0..250 {
             world.substep(&self.robot);
         }
-        let (lin, ang) = world.max_object_speed();
+        let (lin, ang) = world.object_speed_sums();
         if lin > 1e-3 || ang > 1e-2 {
             for _ in 0..750 {
                 world.substep(&self.robot);
             }
         }
-        world.set_object_angular_damping(OBJECT_DAMPING);
+        world.set_solver(EPISODE_SOLVER);
         world.robot_collisions(true);
         let settled: Vec<Iso> = (0..world.objects.len())
             .map(|i| world.object_pose(i))

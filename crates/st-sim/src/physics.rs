@@ -31,26 +31,45 @@ pub const OBJECT_FRICTION: f32 = 0.5;
 pub const FINGER_FRICTION: f32 = 2.0;
 /// Object linear and angular damping.
 pub const OBJECT_DAMPING: f32 = 0.1;
-/// Object angular damping while the objects are dropped and settle (then back to
-/// [`OBJECT_DAMPING`]).
+/// Object angular damping while the objects drop with their tilt locked (the first half of the
+/// settle; then [`OBJECT_DAMPING`]). With x/y rotation locked it damps only the spin about the
+/// vertical: landing on one vertex, an object can pick up a yaw spin that nothing in rapier stops
+/// (it has no torsional friction; 60 degrees/s in eggplant episode 5, 12 degrees off by the
+/// unlock).
+pub const DROP_ANGULAR_DAMPING: f32 = 50.0;
+
+/// The solver during an episode: TGS substeps per physics step and PGS sweeps per substep
+/// (see [`World::new`] for why 16 and 4).
+pub const EPISODE_SOLVER: Solver = Solver {
+    substeps: 16,
+    sweeps: 4,
+};
+
+/// The solver from the unlock to the end of the settle: PhysX's scheme, one solve per 2 ms step
+/// with 25 iterations (SimplerEnv's `solver_iterations`).
 ///
-/// rapier has no rolling or torsional resistance, and its contacts dissipate little when a
-/// curved body rocks or pivots on a vertex:
-/// - released from upright, the eggplant (whose underside is a rocker along its length,
-///   standing on two hull vertices) rocks +-10 degrees about its stable tilt without decaying
-///   and rolls down the sink's 3-degree drainboard, 3-6 cm from where SimplerEnv's PhysX
-///   leaves it (first-frame mask IoU 0.08 median over the 12 reference episodes);
-/// - landing on one vertex with its tilt locked, it can pick up a yaw spin that nothing stops
-///   (60 degrees/s in episode 5, 12 degrees off by the unlock).
-///
-/// PhysX's contacts dissipate the rocking, so its settle mostly ends in the nearest stable pose
-/// (in eggplant ep2 and ep3 it creeps over instead); a heavily damped settle finds that pose:
-/// with the cooked hull ([`crate::cooking`]) within 0.2-0.5 mm of the reference's in 9 of the
-/// 12 episodes (1.0 mm in episode 4), the other tasks unchanged. Damping only the spin about
-/// the vertical (a torsional-friction stand-in, 100/s) plus a weak isotropic damping (2/s) does
-/// roll ep2 and ep3 over as PhysX does, but ep5 too, and its neighbours (1.5/s, 2.5/s, or
-/// 80/s about the vertical) keep ep2 or ep3 upright again: no damping rolls exactly PhysX's.
-pub const SETTLE_ANGULAR_DAMPING: f32 = 50.0;
+/// How a released object rocks into its rest pose depends on how much energy each impact of its
+/// rocking hull takes, and that is the solver's doing. Substepped, rapier keeps more of it than
+/// PhysX: the spoon, released level, rolls out to 9.7 degrees and back to 9.8 with 16 substeps
+/// (to 8.6-12 with 2 to 8, where it can come to rest on a facet), where PhysX's rocks -4.3, +5.5,
+/// -1.5, +2.1 degrees and stops at 0.7; with one solve of 25 sweeps ours rocks -6.1, +6.5, -1.2,
+/// +1.9 and stops at 0.7. The eggplant then rolls over on the drainboard in episode 3 as the
+/// reference's does (in episode 2 it stays upright, where the reference's rolls over) and the
+/// other ten rest where the reference's do, with PhysX's damping 0.1 and no extra damping
+/// (BENCHMARKS.md, "Fidelity now").
+pub const SETTLE_SOLVER: Solver = Solver {
+    substeps: 1,
+    sweeps: 25,
+};
+
+/// rapier's iteration counts: TGS substeps per step and PGS sweeps per substep.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Solver {
+    /// `num_solver_iterations`: substeps of each physics step.
+    pub substeps: usize,
+    /// `num_internal_pgs_iterations`: PGS sweeps in each substep.
+    pub sweeps: usize,
+}
 
 const G_ROBOT: Group = Group::GROUP_1;
 const G_OBJECT: Group = Group::GROUP_2;
@@ -223,16 +242,16 @@ impl World {
         world.integration_parameters.normalized_allowed_linear_error = 1e-4;
         world.integration_parameters.contact_softness = SpringCoefficients::new(120.0, 10.0);
         world.integration_parameters.static_contact_softness = SpringCoefficients::new(120.0, 10.0);
-        // 8 iterations leave a grasped eggplant slipping out of the fingers during the carry in 3
-        // of the 24 episodes (the expert's SR 21/24); 16 hold it (24/24) for 1-2 ms more
-        // physics per control step.
-        world.integration_parameters.num_solver_iterations = 16;
-        // With one PGS sweep per solver iteration (rapier's default) the fingers' squeeze does
-        // not converge, and a gripped cube creeps in yaw between them: 4 degrees during the close
-        // and 30 by the place in stack ep0, until it drops off the target, where SimplerEnv's
-        // stays within 1.6 degrees; 4 sweeps hold it within 2 degrees (the stack expert's SR
-        // 22/24 -> 24/24, robust to perturbations of the settle) for ~1.5 ms per control step.
-        world.integration_parameters.num_internal_pgs_iterations = 4;
+        // EPISODE_SOLVER: 8 substeps leave a grasped eggplant slipping out of the fingers during
+        // the carry in 3 of the 24 episodes (the expert's SR 21/24); 16 hold it (24/24) for 1-2 ms
+        // more physics per control step. With one PGS sweep per substep (rapier's default) the
+        // fingers' squeeze does not converge, and a gripped cube creeps in yaw between them: 4
+        // degrees during the close and 30 by the place in stack ep0, until it drops off the
+        // target, where SimplerEnv's stays within 1.6 degrees; 4 sweeps hold it within 2 degrees
+        // (the stack expert's SR 22/24 -> 24/24) for ~1.5 ms per control step.
+        let ip = &mut world.integration_parameters;
+        ip.num_solver_iterations = EPISODE_SOLVER.substeps;
+        ip.num_internal_pgs_iterations = EPISODE_SOLVER.sweeps;
         // Contact recycling keeps points stale by up to 5 cm and clustering moves the impulses out of
         // the manifolds; at the centimetre scale of these objects both make resting bodies creep.
         world.integration_parameters.contact_recycling = false;
@@ -403,6 +422,13 @@ impl World {
         });
     }
 
+    /// Sets rapier's iteration counts (the settle and the episode use different ones).
+    pub fn set_solver(&mut self, solver: Solver) {
+        let ip = &mut self.world.integration_parameters;
+        ip.num_solver_iterations = solver.substeps;
+        ip.num_internal_pgs_iterations = solver.sweeps;
+    }
+
     /// Sets the angular damping of every dynamic object.
     pub fn set_object_angular_damping(&mut self, damping: f32) {
         self.for_each_dynamic_object(|b| b.set_angular_damping(damping));
@@ -439,15 +465,15 @@ impl World {
             })
     }
 
-    /// Largest linear and angular speed of the dynamic objects.
+    /// Linear and angular speeds summed over the objects (SimplerEnv's test for a longer settle).
     #[must_use]
-    pub fn max_object_speed(&self) -> (f64, f64) {
+    pub fn object_speed_sums(&self) -> (f64, f64) {
         let mut lin = 0.0f64;
         let mut ang = 0.0f64;
         for o in &self.objects {
             if let Some(b) = self.world.bodies.get(o.body) {
-                lin = lin.max(f64::from(b.linvel().length()));
-                ang = ang.max(f64::from(b.angvel().length()));
+                lin += f64::from(b.linvel().length());
+                ang += f64::from(b.angvel().length());
             }
         }
         (lin, ang)

@@ -210,7 +210,7 @@ pub struct Layout {
 
 /// How far above the table top the objects are dropped (SimplerEnv: `scene_table_height + 0.5`):
 /// z = 1.37 on the flat table, 1.35 in the sink scene. A PhysX (SAPIEN 2.2.2) re-run of the
-/// eggplant settle (`tools/physx/settle_eggplant.py`) ends as the reference's in all 12
+/// eggplant settle (`tools/physx/settle.py`) ends as the reference's in all 12
 /// episodes from 1.35, including the roll-overs of ep2 and ep3, and in 10 from 1.37.
 pub const DROP_HEIGHT: f64 = 0.5;
 

@@ -61,10 +61,10 @@ fn first_frames_match_the_reference_masks_and_depth() {
             }
         }
     }
-    // In eggplant ep2 and ep3 PhysX's eggplant itself rolls over in the settle (3-4 cm away,
-    // 120-140 degrees over), which a damped settle does not reproduce; every other mask of the
-    // 12 reference episodes of each task must match.
-    let known = |f: &&String| f.starts_with("eggplant ep2 ") || f.starts_with("eggplant ep3 ");
+    // In eggplant ep2 PhysX's eggplant rolls over in the settle (4 cm away, 130 degrees over)
+    // where ours stays upright (ep3 rolls over in both); every other mask of the 12 reference
+    // episodes of each task must match.
+    let known = |f: &&String| f.starts_with("eggplant ep2 ");
     let unexpected: Vec<_> = failures.iter().filter(|f| !known(f)).collect();
     assert!(
         unexpected.is_empty(),
