@@ -20,6 +20,7 @@ pub mod cooking;
 pub mod env;
 pub mod error;
 pub mod expert;
+pub mod mass;
 pub mod math;
 pub mod mesh;
 pub mod metrics;

@@ -7,6 +7,7 @@ use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::prelude::*;
 
 use crate::cooking::cooked_hull_points;
+use crate::mass::inertia;
 use crate::math::{Iso, Quat, V3};
 use crate::robot::RobotModel;
 
@@ -50,13 +51,13 @@ pub const EPISODE_SOLVER: Solver = Solver {
 ///
 /// How a released object rocks into its rest pose depends on how much energy each impact of its
 /// rocking hull takes, and that is the solver's doing. Substepped, rapier keeps more of it than
-/// PhysX: the spoon, released level, rolls out to 9.7 degrees and back to 9.8 with 16 substeps
-/// (to 8.6-12 with 2 to 8, where it can come to rest on a facet), where PhysX's rocks -4.3, +5.5,
-/// -1.5, +2.1 degrees and stops at 0.7; with one solve of 25 sweeps ours rocks -6.1, +6.5, -1.2,
-/// +1.9 and stops at 0.7. The eggplant then rolls over on the drainboard in episode 3 as the
-/// reference's does (in episode 2 it stays upright, where the reference's rolls over) and the
-/// other ten rest where the reference's do, with PhysX's damping 0.1 and no extra damping
-/// (BENCHMARKS.md, "Fidelity now").
+/// PhysX: the spoon, released level, rolls -9.1, +9.9, -3.1, +4.1 degrees with 16 substeps and
+/// still rocks at 0.5 s (2 to 8 substeps: much the same, or it stops on a facet at 9.4), where
+/// PhysX's rolls -4.3, +5.5, -1.5, +2.1 and rests at 0.7; with one solve of 25 sweeps ours rolls
+/// -5.7, +5.8, -1.1, +1.7 and rests at 0.8. The eggplant then rolls over on the drainboard in
+/// episode 3 as the reference's does (in episode 2 it stays upright, where the reference's rolls
+/// over) and the other ten rest where the reference's do, with PhysX's damping 0.1 and no extra
+/// damping (BENCHMARKS.md, "Fidelity now").
 pub const SETTLE_SOLVER: Solver = Solver {
     substeps: 1,
     sweeps: 25,
@@ -358,25 +359,29 @@ impl World {
             BodyKind::Fixed => RigidBodyBuilder::fixed(),
         }
         .pose(to_rapier(pose));
-        let cb = ColliderBuilder::new(shape.clone())
-            .density(density as f32)
-            .friction(OBJECT_FRICTION)
-            .restitution(0.0)
-            .collision_groups(InteractionGroups::new(
-                if kind == BodyKind::Fixed {
-                    G_STATIC
+        // parry's own mass properties lose the principal frame of small objects (crate::mass).
+        let cb = ColliderBuilder::new(shape.clone());
+        let cb = match inertia(shape, density) {
+            Some(i) => cb.mass_properties(i.to_rapier()),
+            None => cb.density(density as f32),
+        }
+        .friction(OBJECT_FRICTION)
+        .restitution(0.0)
+        .collision_groups(InteractionGroups::new(
+            if kind == BodyKind::Fixed {
+                G_STATIC
+            } else {
+                G_OBJECT
+            },
+            G_ROBOT
+                | G_OBJECT
+                | if kind == BodyKind::Fixed {
+                    Group::NONE
                 } else {
-                    G_OBJECT
+                    G_STATIC
                 },
-                G_ROBOT
-                    | G_OBJECT
-                    | if kind == BodyKind::Fixed {
-                        Group::NONE
-                    } else {
-                        G_STATIC
-                    },
-                InteractionTestMode::And,
-            ));
+            InteractionTestMode::And,
+        ));
         let (body, collider) = self.world.insert(rb, cb);
         self.objects.push(ObjectBody { body, collider });
         self.objects.len() - 1

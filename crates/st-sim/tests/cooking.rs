@@ -1,37 +1,37 @@
-//! The collision pieces as SimplerEnv's SAPIEN splits them and PhysX cooks them, checked against
-//! what PhysX computed from them: the centres of mass in the reference states
-//! (`cmass_local_pose`) and the eggplant's cooked vertex count.
+//! The collision pieces as SimplerEnv's SAPIEN splits them and PhysX cooks them, and their mass
+//! properties, checked against what PhysX computed from them: the centres of mass and principal
+//! frames in the reference states (`cmass_local_pose`) and the eggplant's cooked vertex count.
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
 mod common;
 
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use st_sim::cooking::cooked_hull_points;
+use st_sim::mass::inertia;
 use st_sim::mesh::load_collision_pieces;
 use st_sim::physics::compound_shape;
 use st_sim::Task;
 
-/// The reference's centre of mass of `key` ("source" or "target") in the model frame.
-fn reference_com(task: Task, key: &str) -> Option<[f64; 3]> {
+/// The reference's centre of mass and principal frame of `key` ("source" or "target") in the
+/// model frame.
+fn reference_mass_frame(task: Task, key: &str) -> Option<([f64; 3], UnitQuaternion<f64>)> {
     let root = st_core::shared::shared_data("simpler_reference/initial")?;
     let path = root.join(task.simpler_name()).join("ep00/state.json");
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    let p = &v[key]["cmass_local_pose"]["p"];
-    Some([0, 1, 2].map(|k| p[k].as_f64().unwrap()))
+    let pose = &v[key]["cmass_local_pose"];
+    let p = [0, 1, 2].map(|k| pose["p"][k].as_f64().unwrap());
+    let q = [0, 1, 2, 3].map(|k| pose["q_wxyz"][k].as_f64().unwrap());
+    let q = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+    Some((p, q))
 }
 
 /// Distance (metres) from the centre of mass of `pieces` to `want`.
 fn com_error(pieces: &[Vec<[f32; 3]>], cook: bool, want: [f64; 3]) -> f64 {
-    let c = compound_shape(pieces, cook)
+    let c = inertia(&compound_shape(pieces, cook).unwrap(), 1.0)
         .unwrap()
-        .mass_properties(1.0)
-        .local_com;
-    [c.x, c.y, c.z]
-        .iter()
-        .zip(want)
-        .map(|(a, b)| (f64::from(*a) - b).powi(2))
-        .sum::<f64>()
-        .sqrt()
+        .com;
+    (c - Vector3::from(want)).norm()
 }
 
 #[test]
@@ -52,7 +52,7 @@ fn pieces_and_centres_of_mass_match_physx() {
         (Task::Carrot, "target", "bridge_plate_objaverse_larger", 1),
     ];
     for (task, key, model, parts) in models {
-        let Some(want) = reference_com(task, key) else {
+        let Some((want, _)) = reference_mass_frame(task, key) else {
             return;
         };
         let path = assets
@@ -83,4 +83,36 @@ fn pieces_and_centres_of_mass_match_physx() {
     // SAPIEN 2.2.2 (PhysX 4.1) cooks the eggplant's 257 hull vertices to 110.
     let n = cooked_hull_points(&pieces[0]).len();
     assert!((100..=120).contains(&n), "eggplant cooked to {n} vertices");
+}
+
+#[test]
+fn long_axes_match_physx() {
+    let Some(assets) = common::assets() else {
+        return;
+    };
+    // The axis of the smallest moment, the first of PhysX's principal frame for these two
+    // (SAPIEN's `actor.inertia`: eggplant [2.78, 7.67, 7.59] e-6, spoon [2.70, 62.1, 62.3] e-6
+    // kg m^2). The eggplant's is tilted 8.6 degrees from the mesh's x axis.
+    for (task, model) in [
+        (Task::Eggplant, "eggplant"),
+        (Task::Spoon, "bridge_spoon_generated_modified"),
+    ] {
+        let Some((_, frame)) = reference_mass_frame(task, "source") else {
+            return;
+        };
+        let path = assets
+            .join("custom/models")
+            .join(model)
+            .join("collision.obj");
+        let shape = compound_shape(&load_collision_pieces(&path).unwrap(), true).unwrap();
+        let (_, axes) = inertia(&shape, 1000.0).unwrap().principal();
+        let ours = axes * Vector3::x();
+        let physx = frame * Vector3::x();
+        let angle = ours.dot(&physx).abs().min(1.0).acos().to_degrees();
+        eprintln!("{model}: long axis {angle:.2} degrees from PhysX's");
+        assert!(
+            angle < 1.0,
+            "{model}: long axis {angle} degrees from PhysX's"
+        );
+    }
 }
