@@ -8,7 +8,7 @@ shared/data/simpler_reference (a diagnostic for st-sim's settle, not used by the
     /tmp/sapenv/bin/python tools/physx/settle.py '{"task": "spoon", "trace": 5}' 0
 
 The JSON argument picks the task ("eggplant", the default, or "spoon"), overrides the scene
-config (contact_offset, pcm, iters, viters) and the drop height z (default: table top + 0.5,
+config (contact_offset, pcm, iters, viters), the objects' friction (0.5) and the drop height z (default: table top + 0.5,
 1.35 for the sink, 1.37 for the flat table), and with "trace": N prints the source's pose (mm,
 roll/pitch/yaw in degrees) and angular velocity every N steps after the unlock. Assumed:
 ManiSkill2's scene config with the contact offset of SimplerEnv's MoveNearInSceneEnv (0.005),
@@ -47,7 +47,8 @@ def make(cfg, task):
     sc.solver_velocity_iterations = cfg.get("viters", 1)
     scene = engine.create_scene(sc)
     scene.set_timestep(1 / 500)
-    mat = scene.create_physical_material(0.5, 0.5, 0.0)
+    mu = cfg.get("friction", 0.5)
+    mat = scene.create_physical_material(mu, mu, 0.0)
     # the reference's stand-in table box: x [-0.8, 0.6], y [-0.7, 0.7]
     b = scene.create_actor_builder()
     b.add_box_collision(pose=sapien.Pose([-0.1, 0.0, table - 0.05]), half_size=[0.7, 0.7, 0.05])

@@ -72,6 +72,13 @@ pub struct Solver {
     pub sweeps: usize,
 }
 
+impl Solver {
+    fn apply(self, ip: &mut IntegrationParameters) {
+        ip.num_solver_iterations = self.substeps;
+        ip.num_internal_pgs_iterations = self.sweeps;
+    }
+}
+
 const G_ROBOT: Group = Group::GROUP_1;
 const G_OBJECT: Group = Group::GROUP_2;
 const G_STATIC: Group = Group::GROUP_3;
@@ -250,9 +257,7 @@ impl World {
         // degrees during the close and 30 by the place in stack ep0, until it drops off the
         // target, where SimplerEnv's stays within 1.6 degrees; 4 sweeps hold it within 2 degrees
         // (the stack expert's SR 22/24 -> 24/24) for ~1.5 ms per control step.
-        let ip = &mut world.integration_parameters;
-        ip.num_solver_iterations = EPISODE_SOLVER.substeps;
-        ip.num_internal_pgs_iterations = EPISODE_SOLVER.sweeps;
+        EPISODE_SOLVER.apply(&mut world.integration_parameters);
         // Contact recycling keeps points stale by up to 5 cm and clustering moves the impulses out of
         // the manifolds; at the centimetre scale of these objects both make resting bodies creep.
         world.integration_parameters.contact_recycling = false;
@@ -429,9 +434,7 @@ impl World {
 
     /// Sets rapier's iteration counts (the settle and the episode use different ones).
     pub fn set_solver(&mut self, solver: Solver) {
-        let ip = &mut self.world.integration_parameters;
-        ip.num_solver_iterations = solver.substeps;
-        ip.num_internal_pgs_iterations = solver.sweeps;
+        solver.apply(&mut self.world.integration_parameters);
     }
 
     /// Sets the angular damping of every dynamic object.
