@@ -10,7 +10,10 @@ shared/data/simpler_reference (a diagnostic for st-sim's settle, not used by the
 The JSON argument picks the task ("eggplant", the default, or "spoon"), overrides the scene
 config (contact_offset, pcm, iters, viters), the objects' friction (0.5) and the drop height z (default: table top + 0.5,
 1.35 for the sink, 1.37 for the flat table), and with "trace": N prints the source's pose (mm,
-roll/pitch/yaw in degrees) and angular velocity every N steps after the unlock. Assumed:
+roll/pitch/yaw in degrees) and angular velocity every N steps after the unlock; "unlock": [x, y,
+z, qw, qx, qy, qz] skips the tilt-locked drop and starts the rest of the settle from that pose
+(st-sim's pose at the unlock, say: PhysX then ends within 0.1 mm of the reference in eggplant
+ep0, ep3, ep5 and 1.2 mm in ep2). Assumed:
 ManiSkill2's scene config with the contact offset of SimplerEnv's MoveNearInSceneEnv (0.005),
 no PCM, 25 + 1 solver iterations, object friction 0.5, damping 0.1, the reference's stand-in
 table box. Only the source is simulated (the eggplant's target and the towel lie far from it).
@@ -79,12 +82,17 @@ def start_pose(task, ep):
 
 def settle(cfg, task, ep):
     engine, scene, src, table = make(cfg, task)
-    xy, yaw = start_pose(task, ep)
-    src.set_pose(sapien.Pose([xy[0], xy[1], cfg.get("z", table + 0.5)], euler2quat(0, 0, yaw, "sxyz")))
-    src.lock_motion(0, 0, 0, 1, 1, 0)
-    for _ in range(250):
-        scene.step()
-    src.lock_motion(0, 0, 0, 0, 0, 0)
+    if "unlock" in cfg:
+        # start from a given pose at the unlock: [x, y, z, qw, qx, qy, qz]
+        v = cfg["unlock"]
+        src.set_pose(sapien.Pose(v[:3], v[3:]))
+    else:
+        xy, yaw = start_pose(task, ep)
+        src.set_pose(sapien.Pose([xy[0], xy[1], cfg.get("z", table + 0.5)], euler2quat(0, 0, yaw, "sxyz")))
+        src.lock_motion(0, 0, 0, 1, 1, 0)
+        for _ in range(250):
+            scene.step()
+        src.lock_motion(0, 0, 0, 0, 0, 0)
     src.set_pose(src.pose)
     src.set_velocity(np.zeros(3))
     src.set_angular_velocity(np.zeros(3))
