@@ -8,7 +8,7 @@ shared/data/simpler_reference (a diagnostic for st-sim's settle, not used by the
     /tmp/sapenv/bin/python tools/physx/settle.py '{"task": "spoon", "trace": 5}' 0
 
 The JSON argument picks the task ("eggplant", the default, or "spoon"), overrides the scene
-config (contact_offset, pcm, iters, viters), the objects' friction (0.5) and the drop height z (default: table top + 0.5,
+config (contact_offset, pcm, iters, viters, SAPIEN's enable_* solver flags), the objects' friction (0.5) and the drop height z (default: table top + 0.5,
 1.35 for the sink, 1.37 for the flat table), and with "trace": N prints the source's pose (mm,
 roll/pitch/yaw in degrees) and angular velocity every N steps after the unlock; "unlock": [x, y,
 z, qw, qx, qy, qz] skips the tilt-locked drop and starts the rest of the settle from that pose
@@ -48,6 +48,8 @@ def make(cfg, task):
     sc.enable_pcm = cfg.get("pcm", False)
     sc.solver_iterations = cfg.get("iters", 25)
     sc.solver_velocity_iterations = cfg.get("viters", 1)
+    for flag in ("enable_friction_every_iteration", "enable_tgs", "enable_adaptive_force"):
+        setattr(sc, flag, cfg.get(flag, getattr(sc, flag)))
     scene = engine.create_scene(sc)
     scene.set_timestep(1 / 500)
     mu = cfg.get("friction", 0.5)
