@@ -5,12 +5,13 @@
 use std::collections::BTreeMap;
 use std::sync::{Arc, OnceLock};
 
-use rapier3d::prelude::SharedShape;
+use rapier3d::prelude::{MassProperties, SharedShape};
 use st_core::{Action, DepthMap, Intrinsics, Pose, Rgb8Image};
 
 use crate::assets::{load_background, load_info, load_object, AssetSource, ModelInfo, ObjectModel};
 use crate::camera::Camera;
 use crate::error::{Result, SimError};
+use crate::mass::mass_properties;
 use crate::math::{to_pose, Iso, Quat, V3};
 use crate::mesh::RenderMesh;
 use crate::metrics::{bbox_world, finger_flag, moved_flags, OnTarget, StepFlags};
@@ -146,6 +147,9 @@ pub struct PrivilegedState {
 struct LoadedObject {
     model: ObjectModel,
     shape: SharedShape,
+    /// Mass properties at the model's density, computed once: parry's lose the principal frame
+    /// of small objects ([`crate::mass`]).
+    mass: MassProperties,
 }
 
 struct Episode {
@@ -275,7 +279,8 @@ impl Env {
             },
             message: "collision pieces have no convex hull".into(),
         })?;
-        let o = Arc::new(LoadedObject { model, shape });
+        let mass = mass_properties(&shape, model.info.density);
+        let o = Arc::new(LoadedObject { model, shape, mass });
         self.objects.insert(name.to_string(), o.clone());
         Ok(o)
     }
@@ -303,26 +308,11 @@ impl Env {
         let base = task.base_pose();
         let q0 = task.init_qpos();
         let mut world = World::new(task.table_z(), base, &self.robot, &q0, &self.robot_shapes);
-        let si = world.add_object(
-            &src.shape,
-            src.model.info.density,
-            &lay.source,
-            BodyKind::Dynamic,
-        );
-        let ti = world.add_object(
-            &tgt.shape,
-            tgt.model.info.density,
-            &lay.target,
-            BodyKind::Dynamic,
-        );
+        let si = world.add_object(&src.shape, src.mass, &lay.source, BodyKind::Dynamic);
+        let ti = world.add_object(&tgt.shape, tgt.mass, &lay.target, BodyKind::Dynamic);
         let mut others = Vec::new();
         if let Some(s) = &sink {
-            others.push(world.add_object(
-                &s.shape,
-                s.model.info.density,
-                &sink_pose(),
-                BodyKind::Fixed,
-            ));
+            others.push(world.add_object(&s.shape, s.mass, &sink_pose(), BodyKind::Fixed));
         }
         world.robot_collisions(false);
         world.set_object_angular_damping(DROP_ANGULAR_DAMPING);

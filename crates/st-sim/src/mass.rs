@@ -63,6 +63,13 @@ impl Inertia {
     }
 }
 
+/// rapier's mass properties of `shape` at `density` (kg/m^3): [`inertia`]'s, or parry's where the
+/// shape is not made of convex polyhedra.
+#[must_use]
+pub fn mass_properties(shape: &SharedShape, density: f64) -> MassProperties {
+    inertia(shape, density).map_or_else(|| shape.mass_properties(density as f32), |i| i.to_rapier())
+}
+
 /// The mass properties of `shape` (a convex polyhedron or a compound of them, as
 /// [`crate::physics::compound_shape`] builds) at `density` (kg/m^3); `None` for other shapes or
 /// no volume.

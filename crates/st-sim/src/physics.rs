@@ -7,7 +7,6 @@ use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::prelude::*;
 
 use crate::cooking::cooked_hull_points;
-use crate::mass::inertia;
 use crate::math::{Iso, Quat, V3};
 use crate::robot::RobotModel;
 
@@ -349,11 +348,12 @@ impl World {
         }
     }
 
-    /// Adds an object at `pose` with density, friction 0.5 and damping 0.1.
+    /// Adds an object at `pose` with its mass properties ([`crate::mass::mass_properties`]),
+    /// friction 0.5 and damping 0.1.
     pub fn add_object(
         &mut self,
         shape: &SharedShape,
-        density: f64,
+        mass: MassProperties,
         pose: &Iso,
         kind: BodyKind,
     ) -> usize {
@@ -364,29 +364,25 @@ impl World {
             BodyKind::Fixed => RigidBodyBuilder::fixed(),
         }
         .pose(to_rapier(pose));
-        // parry's own mass properties lose the principal frame of small objects (crate::mass).
-        let cb = ColliderBuilder::new(shape.clone());
-        let cb = match inertia(shape, density) {
-            Some(i) => cb.mass_properties(i.to_rapier()),
-            None => cb.density(density as f32),
-        }
-        .friction(OBJECT_FRICTION)
-        .restitution(0.0)
-        .collision_groups(InteractionGroups::new(
-            if kind == BodyKind::Fixed {
-                G_STATIC
-            } else {
-                G_OBJECT
-            },
-            G_ROBOT
-                | G_OBJECT
-                | if kind == BodyKind::Fixed {
-                    Group::NONE
-                } else {
+        let cb = ColliderBuilder::new(shape.clone())
+            .mass_properties(mass)
+            .friction(OBJECT_FRICTION)
+            .restitution(0.0)
+            .collision_groups(InteractionGroups::new(
+                if kind == BodyKind::Fixed {
                     G_STATIC
+                } else {
+                    G_OBJECT
                 },
-            InteractionTestMode::And,
-        ));
+                G_ROBOT
+                    | G_OBJECT
+                    | if kind == BodyKind::Fixed {
+                        Group::NONE
+                    } else {
+                        G_STATIC
+                    },
+                InteractionTestMode::And,
+            ));
         let (body, collider) = self.world.insert(rb, cb);
         self.objects.push(ObjectBody { body, collider });
         self.objects.len() - 1
