@@ -4,7 +4,8 @@
 //! (ours left, reference right) written to `docs/sim/`; per episode, on stderr, how far our
 //! settled source lies from the reference's.
 //!
-//! `cargo run --release -p st-sim --example fidelity_report -- [OUT_DIR]`
+//! `cargo run --release -p st-sim --example fidelity_report -- [OUT_DIR]` (assets from `STVLA_ASSETS`
+//! or `shared/assets/simpler_bridge`)
 #![allow(
     clippy::unwrap_used,
     clippy::expect_used,
@@ -49,7 +50,10 @@ fn main() {
     std::fs::create_dir_all(&out).unwrap();
     let shared = st_core::shared::shared_root();
     let reference = shared.join("data/simpler_reference");
-    let assets = AssetSource::Folder(shared.join("assets/simpler_bridge"));
+    let assets = AssetSource::Folder(
+        std::env::var_os("STVLA_ASSETS")
+            .map_or_else(|| shared.join("assets/simpler_bridge"), PathBuf::from),
+    );
     let mut env = Env::new(EnvConfig {
         assets,
         width: 640,

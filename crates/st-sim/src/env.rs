@@ -26,6 +26,67 @@ use crate::tasks::{layout, sink_pose, Task};
 /// Background colour without a background photo (primitive scenes).
 const PLAIN: [u8; 3] = [150, 150, 155];
 
+/// One physics step of a [`SettleTrace`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct SettleSample {
+    /// The object's world pose after the step.
+    pub pose: Iso,
+    /// Its world angular velocity after the step (rad/s).
+    pub angvel: V3,
+}
+
+/// The source object's settle after the unlock, step by step (see [`Env::settle_trace`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SettleTrace {
+    /// World pose at the unlock, where the untilted settle starts.
+    pub unlock: Iso,
+    /// One sample per 2 ms physics step from the unlock to the end of the settle.
+    pub steps: Vec<SettleSample>,
+}
+
+/// Drops the objects with x/y rotation locked for 0.5 s, unlocks and stops them (zero
+/// velocities, as SimplerEnv does) and settles them 0.5 s under [`SETTLE_SOLVER`], +1.5 s if
+/// their speeds sum to more than 1 mm/s or 0.01 rad/s; `trace` records object `traced` from the
+/// unlock on.
+fn drop_and_settle(
+    world: &mut World,
+    robot: &RobotModel,
+    traced: usize,
+    mut trace: Option<&mut SettleTrace>,
+) {
+    world.robot_collisions(false);
+    world.set_object_angular_damping(DROP_ANGULAR_DAMPING);
+    world.lock_tilt(true);
+    for _ in 0..250 {
+        world.substep(robot);
+    }
+    world.lock_tilt(false);
+    world.stop_objects();
+    world.set_object_angular_damping(OBJECT_DAMPING);
+    world.set_solver(SETTLE_SOLVER);
+    if let Some(t) = trace.as_deref_mut() {
+        t.unlock = world.object_pose(traced);
+    }
+    let mut settle = |world: &mut World, steps: usize| {
+        for _ in 0..steps {
+            world.substep(robot);
+            if let Some(t) = trace.as_deref_mut() {
+                t.steps.push(SettleSample {
+                    pose: world.object_pose(traced),
+                    angvel: world.object_angvel(traced),
+                });
+            }
+        }
+    };
+    settle(world, 250);
+    let (lin, ang) = world.object_speed_sums();
+    if lin > 1e-3 || ang > 1e-2 {
+        settle(world, 750);
+    }
+    world.set_solver(EPISODE_SOLVER);
+    world.robot_collisions(true);
+}
+
 /// Gripper command `-1..1` to finger target (spec: linear onto 0.014..0.038 m).
 #[must_use]
 pub fn gripper_to_finger(g: f64) -> f64 {
@@ -292,6 +353,25 @@ impl Env {
     /// The layout is fixed by the episode id; `seed` is recorded with the episode (the settle is
     /// deterministic, so equal inputs give bit-identical results).
     pub fn reset(&mut self, task: Task, episode_id: usize, seed: u64) -> Result<Observation> {
+        self.reset_traced(task, episode_id, seed, None)
+    }
+
+    /// Resets to episode `episode_id` of `task` as [`Env::reset`] does (seed 0) and returns the
+    /// source object's settle from the unlock on, for comparison with PhysX's
+    /// (`tools/physx/settle.py`, which takes [`SettleTrace::unlock`] as its `"unlock"` pose).
+    pub fn settle_trace(&mut self, task: Task, episode_id: usize) -> Result<SettleTrace> {
+        let mut trace = SettleTrace::default();
+        self.reset_traced(task, episode_id, 0, Some(&mut trace))?;
+        Ok(trace)
+    }
+
+    fn reset_traced(
+        &mut self,
+        task: Task,
+        episode_id: usize,
+        seed: u64,
+        trace: Option<&mut SettleTrace>,
+    ) -> Result<Observation> {
         let lay = layout(task, episode_id)?;
         let (src_name, tgt_name) = task.models();
         let src = self.object(src_name, BodyKind::Dynamic)?;
@@ -314,27 +394,7 @@ impl Env {
         if let Some(s) = &sink {
             others.push(world.add_object(&s.shape, s.mass, &sink_pose(), BodyKind::Fixed));
         }
-        world.robot_collisions(false);
-        world.set_object_angular_damping(DROP_ANGULAR_DAMPING);
-        world.lock_tilt(true);
-        for _ in 0..250 {
-            world.substep(&self.robot);
-        }
-        world.lock_tilt(false);
-        world.stop_objects();
-        world.set_object_angular_damping(OBJECT_DAMPING);
-        world.set_solver(SETTLE_SOLVER);
-        for _ in 0..250 {
-            world.substep(&self.robot);
-        }
-        let (lin, ang) = world.object_speed_sums();
-        if lin > 1e-3 || ang > 1e-2 {
-            for _ in 0..750 {
-                world.substep(&self.robot);
-            }
-        }
-        world.set_solver(EPISODE_SOLVER);
-        world.robot_collisions(true);
+        drop_and_settle(&mut world, &self.robot, si, trace);
         let settled: Vec<Iso> = (0..world.objects.len())
             .map(|i| world.object_pose(i))
             .collect();

@@ -25,13 +25,14 @@ pub mod math;
 pub mod mesh;
 pub mod metrics;
 pub mod physics;
+pub mod planes;
 pub mod render;
 pub mod robot;
 pub mod rollout;
 pub mod tasks;
 
 pub use assets::AssetSource;
-pub use env::{Env, EnvConfig, Observation, StepInfo};
+pub use env::{Env, EnvConfig, Observation, SettleSample, SettleTrace, StepInfo};
 pub use error::SimError;
 pub use metrics::{EpisodeScore, StepFlags};
 pub use tasks::Task;

@@ -457,6 +457,18 @@ impl World {
             .map_or(Iso::identity(), |b| from_rapier(b.position()))
     }
 
+    /// World angular velocity of object `i` (rad/s).
+    #[must_use]
+    pub fn object_angvel(&self, i: usize) -> V3 {
+        self.world
+            .bodies
+            .get(self.objects[i].body)
+            .map_or(V3::zeros(), |b| {
+                let w = b.angvel();
+                V3::new(f64::from(w.x), f64::from(w.y), f64::from(w.z))
+            })
+    }
+
     /// World centre of mass of object `i`.
     #[must_use]
     pub fn object_com(&self, i: usize) -> V3 {

@@ -1,6 +1,7 @@
 //! The collision pieces as SimplerEnv's SAPIEN splits them and PhysX cooks them, and their mass
 //! properties, checked against what PhysX computed from them: the centres of mass and principal
-//! frames in the reference states (`cmass_local_pose`) and the eggplant's cooked vertex count.
+//! frames in the reference states (`cmass_local_pose`), the eggplant's cooked vertex count, and
+//! the planes PhysX collides with on the sink.
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
 mod common;
@@ -115,4 +116,45 @@ fn long_axes_match_physx() {
             "{model}: long axis {angle} degrees from PhysX's"
         );
     }
+}
+
+/// Largest signed distance (metres) from `p` to the facets of the hull of `points`.
+fn facet_distance(points: &[[f32; 3]], p: [f64; 3]) -> f64 {
+    use rapier3d::math::Vector;
+    let pts: Vec<Vector> = points
+        .iter()
+        .map(|v| Vector::new(v[0], v[1], v[2]))
+        .collect();
+    let (v, tris) = rapier3d::parry::transformation::try_convex_hull(&pts).unwrap();
+    let v: Vec<Vector3<f64>> = v
+        .iter()
+        .map(|q| Vector3::new(f64::from(q.x), f64::from(q.y), f64::from(q.z)))
+        .collect();
+    let p = Vector3::from(p);
+    tris.iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| v[i as usize]);
+            let n = (b - a).cross(&(c - a)).normalize();
+            n.dot(&(p - a))
+        })
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
+#[test]
+fn physx_planes_lie_below_the_cooked_drainboard() {
+    let Some(assets) = common::assets() else {
+        return;
+    };
+    let pieces = load_collision_pieces(&assets.join("custom/models/sink/collision.obj")).unwrap();
+    // The eggplant's resting vertex at our episode-2 unlock, in the sink's frame, over the
+    // drainboard piece whose two top facets (0.9 degrees apart) PhysX merges into one polygon.
+    // PhysX reports it 0.313 mm above that polygon's plane (its own normal); the hull of the
+    // cooked piece has it 0.095 mm above a facet, the true Newell plane 0.242 mm.
+    let pivot = [0.049513, 0.056124, 0.040767];
+    let cooked = cooked_hull_points(&pieces[14]);
+    let hull = facet_distance(&cooked, pivot);
+    let planes = facet_distance(&st_sim::planes::plane_polytope(&cooked), pivot);
+    eprintln!("hull {:.4} mm, planes {:.4} mm", hull * 1e3, planes * 1e3);
+    assert!((hull - 0.095e-3).abs() < 0.01e-3, "hull {hull}");
+    assert!((planes - 0.242e-3).abs() < 0.01e-3, "planes {planes}");
 }

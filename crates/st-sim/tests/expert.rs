@@ -133,6 +133,35 @@ fn primitive_scene_runs_without_assets() {
 }
 
 #[test]
+fn settle_trace_follows_the_reset() {
+    let mut env = Env::new(EnvConfig {
+        assets: AssetSource::Primitives,
+        width: 64,
+        height: 48,
+        render: false,
+    })
+    .unwrap();
+    let trace = env.settle_trace(Task::Eggplant, 3).unwrap();
+    assert!(
+        [250, 1000].contains(&trace.steps.len()),
+        "{} steps",
+        trace.steps.len()
+    );
+    env.reset(Task::Eggplant, 3, 0).unwrap();
+    let state = env.state().unwrap();
+    let last = &trace.steps[trace.steps.len() - 1];
+    assert_eq!(
+        last.pose, state.source_settled,
+        "the trace ends where reset leaves the source"
+    );
+    assert_ne!(
+        trace.unlock, last.pose,
+        "the source still moves after the unlock"
+    );
+    assert!(env.settle_trace(Task::Eggplant, 24).is_err());
+}
+
+#[test]
 fn bad_input_is_a_clear_error() {
     let mut env = Env::new(EnvConfig {
         assets: AssetSource::Primitives,
