@@ -116,15 +116,20 @@ fn noisy_expert_perturbs_the_sent_actions_and_labels_the_clean_ones() {
     assert!(run_noisy_expert(&mut env, Task::Carrot, 1, 0, -1.0, None).is_err());
 }
 
+/// An env on the primitive scenes (no assets folder).
+fn primitives(width: usize, height: usize, render: bool) -> Env {
+    Env::new(EnvConfig {
+        assets: AssetSource::Primitives,
+        width,
+        height,
+        render,
+    })
+    .unwrap()
+}
+
 #[test]
 fn primitive_scene_runs_without_assets() {
-    let mut env = Env::new(EnvConfig {
-        assets: AssetSource::Primitives,
-        width: 160,
-        height: 120,
-        render: true,
-    })
-    .unwrap();
+    let mut env = primitives(160, 120, true);
     let obs = env.reset(Task::Stack, 0, 0).unwrap();
     assert_eq!(obs.rgb.width, 160);
     assert!(obs.seg.contains(&2) && obs.seg.contains(&1));
@@ -134,13 +139,7 @@ fn primitive_scene_runs_without_assets() {
 
 #[test]
 fn settle_trace_follows_the_reset() {
-    let mut env = Env::new(EnvConfig {
-        assets: AssetSource::Primitives,
-        width: 64,
-        height: 48,
-        render: false,
-    })
-    .unwrap();
+    let mut env = primitives(64, 48, false);
     let trace = env.settle_trace(Task::Eggplant, 3).unwrap();
     assert!(
         [250, 1000].contains(&trace.steps.len()),
@@ -163,13 +162,7 @@ fn settle_trace_follows_the_reset() {
 
 #[test]
 fn bad_input_is_a_clear_error() {
-    let mut env = Env::new(EnvConfig {
-        assets: AssetSource::Primitives,
-        width: 64,
-        height: 48,
-        render: false,
-    })
-    .unwrap();
+    let mut env = primitives(64, 48, false);
     assert!(env
         .reset(Task::Spoon, 24, 0)
         .unwrap_err()
