@@ -16,8 +16,8 @@ use crate::math::{to_pose, Iso, Quat, V3};
 use crate::mesh::RenderMesh;
 use crate::metrics::{bbox_world, finger_flag, moved_flags, OnTarget, StepFlags};
 use crate::physics::{
-    compound_shape, finger_shape, BodyKind, World, DROP_ANGULAR_DAMPING, EPISODE_SOLVER,
-    OBJECT_DAMPING, SETTLE_SOLVER, SUBSTEPS,
+    compound_shape, finger_shape, physx_shape, BodyKind, World, DROP_ANGULAR_DAMPING,
+    EPISODE_SOLVER, OBJECT_DAMPING, SETTLE_SOLVER, SUBSTEPS,
 };
 use crate::render::{label, DrawItem, Frame, Layer};
 use crate::robot::{JointKind, RobotModel};
@@ -208,6 +208,8 @@ pub struct PrivilegedState {
 struct LoadedObject {
     model: ObjectModel,
     shape: SharedShape,
+    /// Fixed scenery's full hulls, for the basket target ([`World::add_full_hulls`]).
+    full: Option<SharedShape>,
     /// Mass properties at the model's density, computed once: parry's lose the principal frame
     /// of small objects ([`crate::mass`]).
     mass: MassProperties,
@@ -323,25 +325,38 @@ impl Env {
     }
 
     /// Loads (once) the model `name` that enters the scene as `kind`. A dynamic object collides
-    /// with its pieces as PhysX cooks them; fixed scenery (the sink) with their full hulls: its
-    /// cooked pieces hold the eggplant task's basket target up on the basket's rims, 17 mm from
-    /// the reference's settled target, in a PhysX re-run as here, while the full hulls let it
-    /// slide in as the reference's does (6 mm).
+    /// with its pieces as PhysX cooks them ([`compound_shape`]); fixed scenery (the sink) with the
+    /// planes of PhysX's polygons of them ([`physx_shape`]), and, for the basket target only,
+    /// with their full hulls: with PhysX's planes the target lands on the basket's rims, as it
+    /// does in a PhysX re-run, where the reference's slides in (BENCHMARKS.md, "Fidelity now").
     fn object(&mut self, name: &str, kind: BodyKind) -> Result<Arc<LoadedObject>> {
         if let Some(o) = self.objects.get(name) {
             return Ok(o.clone());
         }
         let model = load_object(&self.cfg.assets, &self.info, name)?;
-        let cook = kind == BodyKind::Dynamic;
-        let shape = compound_shape(&model.collision, cook).ok_or_else(|| SimError::Asset {
-            path: match &self.cfg.assets {
-                AssetSource::Folder(r) => r.join("custom/models").join(name).join("collision.obj"),
-                AssetSource::Primitives => name.into(),
-            },
+        let path = match &self.cfg.assets {
+            AssetSource::Folder(r) => r.join("custom/models").join(name).join("collision.obj"),
+            AssetSource::Primitives => name.into(),
+        };
+        let no_hull = || SimError::Asset {
+            path: path.clone(),
             message: "collision pieces have no convex hull".into(),
-        })?;
+        };
+        let (shape, full) = match kind {
+            BodyKind::Dynamic => (compound_shape(&model.collision, true), None),
+            BodyKind::Fixed => (
+                physx_shape(&model.collision),
+                compound_shape(&model.collision, false),
+            ),
+        };
+        let shape = shape.ok_or_else(no_hull)?;
         let mass = mass_properties(&shape, model.info.density);
-        let o = Arc::new(LoadedObject { model, shape, mass });
+        let o = Arc::new(LoadedObject {
+            model,
+            shape,
+            full,
+            mass,
+        });
         self.objects.insert(name.to_string(), o.clone());
         Ok(o)
     }
@@ -392,7 +407,12 @@ impl Env {
         let ti = world.add_object(&tgt.shape, tgt.mass, &lay.target, BodyKind::Dynamic);
         let mut others = Vec::new();
         if let Some(s) = &sink {
-            others.push(world.add_object(&s.shape, s.mass, &sink_pose(), BodyKind::Fixed));
+            let k = world.add_object(&s.shape, s.mass, &sink_pose(), BodyKind::Fixed);
+            if let Some(full) = &s.full {
+                world.add_full_hulls(k, full);
+                world.make_basket_target(ti);
+            }
+            others.push(k);
         }
         drop_and_settle(&mut world, &self.robot, si, trace);
         let settled: Vec<Iso> = (0..world.objects.len())

@@ -8,6 +8,7 @@ use rapier3d::prelude::*;
 
 use crate::cooking::cooked_hull_points;
 use crate::math::{Iso, Quat, V3};
+use crate::planes::plane_polytope;
 use crate::robot::RobotModel;
 
 /// Physics rate.
@@ -81,6 +82,20 @@ impl Solver {
 const G_ROBOT: Group = Group::GROUP_1;
 const G_OBJECT: Group = Group::GROUP_2;
 const G_STATIC: Group = Group::GROUP_3;
+/// The sink task's basket target: it collides with the scenery's full hulls, not with its planes
+/// (see [`World::add_full_hulls`]).
+const G_TARGET: Group = Group::GROUP_4;
+/// The scenery's full hulls, for the basket target alone.
+const G_FULL_HULLS: Group = Group::GROUP_5;
+
+/// Collision groups of a robot link (fingers also touch the scenery).
+fn link_groups(is_finger: bool) -> InteractionGroups {
+    InteractionGroups::new(
+        G_ROBOT,
+        G_OBJECT | G_TARGET | if is_finger { G_STATIC } else { Group::NONE },
+        InteractionTestMode::And,
+    )
+}
 
 /// Converts a transform to rapier's pose.
 #[must_use]
@@ -112,16 +127,31 @@ pub fn from_rapier(p: &Pose) -> Iso {
 /// A convex-compound shape built once per model from its pieces: each piece's hull as PhysX
 /// cooks it ([`cooked_hull_points`]) when `cook` is set, else its full convex hull.
 pub fn compound_shape(pieces: &[Vec<[f32; 3]>], cook: bool) -> Option<SharedShape> {
+    compound_of(pieces, |p| {
+        if cook {
+            cooked_hull_points(p)
+        } else {
+            p.to_vec()
+        }
+    })
+}
+
+/// The pieces as PhysX's contact generation sees them: each bounded by the planes of its cooked
+/// polygons ([`plane_polytope`]).
+pub fn physx_shape(pieces: &[Vec<[f32; 3]>]) -> Option<SharedShape> {
+    compound_of(pieces, plane_polytope)
+}
+
+fn compound_of(
+    pieces: &[Vec<[f32; 3]>],
+    hull: impl Fn(&[[f32; 3]]) -> Vec<[f32; 3]>,
+) -> Option<SharedShape> {
     let mut parts = Vec::new();
     for p in pieces {
-        let cooked;
-        let p = if cook {
-            cooked = cooked_hull_points(p);
-            &cooked
-        } else {
-            p
-        };
-        let pts: Vec<Vector> = p.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
+        let pts: Vec<Vector> = hull(p)
+            .iter()
+            .map(|v| Vector::new(v[0], v[1], v[2]))
+            .collect();
         if let Some(s) = SharedShape::convex_hull(&pts) {
             parts.push((Pose::identity(), s));
         }
@@ -269,7 +299,7 @@ impl World {
             .restitution(0.0)
             .collision_groups(InteractionGroups::new(
                 G_STATIC,
-                G_ROBOT | G_OBJECT,
+                G_ROBOT | G_OBJECT | G_TARGET,
                 InteractionTestMode::And,
             ));
         world.insert(table, table_col);
@@ -299,11 +329,7 @@ impl World {
                         OBJECT_FRICTION
                     })
                     .restitution(0.0)
-                    .collision_groups(InteractionGroups::new(
-                        G_ROBOT,
-                        G_OBJECT | if is_finger { G_STATIC } else { Group::NONE },
-                        InteractionTestMode::And,
-                    ));
+                    .collision_groups(link_groups(is_finger));
                 if is_finger {
                     cb = cb.density(2000.0);
                 }
@@ -379,13 +405,41 @@ impl World {
                     | if kind == BodyKind::Fixed {
                         Group::NONE
                     } else {
-                        G_STATIC
+                        G_STATIC | G_TARGET
                     },
                 InteractionTestMode::And,
             ));
         let (body, collider) = self.world.insert(rb, cb);
         self.objects.push(ObjectBody { body, collider });
         self.objects.len() - 1
+    }
+
+    /// Gives fixed object `scenery` a second shape, its `full` hulls, that only the basket target
+    /// ([`World::make_basket_target`]) collides with.
+    pub fn add_full_hulls(&mut self, scenery: usize, full: &SharedShape) {
+        let cb = ColliderBuilder::new(full.clone())
+            .friction(OBJECT_FRICTION)
+            .restitution(0.0)
+            .collision_groups(InteractionGroups::new(
+                G_FULL_HULLS,
+                G_TARGET,
+                InteractionTestMode::And,
+            ));
+        let body = self.objects[scenery].body;
+        self.world.insert_collider(cb, Some(body));
+    }
+
+    /// Makes dynamic object `i` collide with the scenery's full hulls instead of its planes (the
+    /// robot, the other objects and the table as before).
+    pub fn make_basket_target(&mut self, i: usize) {
+        let groups = InteractionGroups::new(
+            G_TARGET,
+            G_ROBOT | G_OBJECT | G_STATIC | G_FULL_HULLS,
+            InteractionTestMode::And,
+        );
+        if let Some(col) = self.world.colliders.get_mut(self.objects[i].collider) {
+            col.set_collision_groups(groups);
+        }
     }
 
     /// Turns the robot's collisions off (while the objects settle, SimplerEnv moves the robot far
@@ -395,11 +449,7 @@ impl World {
             let Some(c) = c else { continue };
             let is_finger = self.finger_links.contains(&li);
             let groups = if on {
-                InteractionGroups::new(
-                    G_ROBOT,
-                    G_OBJECT | if is_finger { G_STATIC } else { Group::NONE },
-                    InteractionTestMode::And,
-                )
+                link_groups(is_finger)
             } else {
                 InteractionGroups::new(Group::NONE, Group::NONE, InteractionTestMode::And)
             };

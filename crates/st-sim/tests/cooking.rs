@@ -83,7 +83,7 @@ fn pieces_and_centres_of_mass_match_physx() {
     let pieces = load_collision_pieces(&path).unwrap();
     // SAPIEN 2.2.2 (PhysX 4.1) cooks the eggplant's 257 hull vertices to 110.
     let n = cooked_hull_points(&pieces[0]).len();
-    assert!((100..=120).contains(&n), "eggplant cooked to {n} vertices");
+    assert_eq!(n, 110, "eggplant cooked to {n} vertices");
 }
 
 #[test]
@@ -146,15 +146,14 @@ fn physx_planes_lie_below_the_cooked_drainboard() {
         return;
     };
     let pieces = load_collision_pieces(&assets.join("custom/models/sink/collision.obj")).unwrap();
-    // The eggplant's resting vertex at our episode-2 unlock, in the sink's frame, over the
-    // drainboard piece whose two top facets (0.9 degrees apart) PhysX merges into one polygon.
-    // PhysX reports it 0.313 mm above that polygon's plane (its own normal); the hull of the
-    // cooked piece has it 0.095 mm above a facet, the true Newell plane 0.242 mm.
+    // The eggplant's resting vertex at our episode-2 unlock (session 12), in the sink's frame,
+    // over the drainboard piece whose two top facets (0.9 degrees apart) PhysX merges into one
+    // polygon. The hull of the cooked piece has it 0.095 mm above a facet; PhysX reports it
+    // 0.313 mm above that polygon's plane, along normal (0.0057, 0.0472, 0.9989).
     let pivot = [0.049513, 0.056124, 0.040767];
-    let cooked = cooked_hull_points(&pieces[14]);
-    let hull = facet_distance(&cooked, pivot);
-    let planes = facet_distance(&st_sim::planes::plane_polytope(&cooked), pivot);
+    let hull = facet_distance(&cooked_hull_points(&pieces[14]), pivot);
+    let planes = facet_distance(&st_sim::planes::plane_polytope(&pieces[14]), pivot);
     eprintln!("hull {:.4} mm, planes {:.4} mm", hull * 1e3, planes * 1e3);
-    assert!((hull - 0.095e-3).abs() < 0.01e-3, "hull {hull}");
-    assert!((planes - 0.242e-3).abs() < 0.01e-3, "planes {planes}");
+    assert!((hull - 0.095e-3).abs() < 0.005e-3, "hull {hull}");
+    assert!((planes - 0.3133e-3).abs() < 0.002e-3, "planes {planes}");
 }

@@ -61,15 +61,9 @@ fn first_frames_match_the_reference_masks_and_depth() {
             }
         }
     }
-    // In eggplant ep2 PhysX's eggplant rolls over in the settle (4 cm away, 130 degrees over)
-    // where ours stays upright (ep3 rolls over in both); every other mask of the 12 reference
-    // episodes of each task must match.
-    let known = |f: &&String| f.starts_with("eggplant ep2 ");
-    let unexpected: Vec<_> = failures.iter().filter(|f| !known(f)).collect();
-    assert!(
-        unexpected.is_empty(),
-        "{unexpected:?} (all misses: {failures:?})"
-    );
+    // Every source and target mask of the 12 reference episodes of each task must match
+    // (eggplant ep2 and ep3 roll over in the settle as the reference's do).
+    assert!(failures.is_empty(), "{failures:?}");
 }
 
 #[test]
@@ -140,8 +134,8 @@ fn replayed_reference_rollouts_track_the_tcp_and_the_success() {
         agree_all += agree;
         n_all += n;
     }
-    // The bar: the reference's final success reproduced in at least 80 % of rollouts.
-    // (The misses: the two eggplant episodes that roll over in PhysX's settle.)
+    // The bar: the reference's final success reproduced in at least 80 % of rollouts
+    // (all 48 are, 2026-12-21).
     assert!(
         5 * agree_all >= 4 * n_all,
         "final success reproduced in {agree_all} of {n_all} rollouts"
