@@ -50,10 +50,7 @@ fn main() {
     std::fs::create_dir_all(&out).unwrap();
     let shared = st_core::shared::shared_root();
     let reference = shared.join("data/simpler_reference");
-    let assets = AssetSource::Folder(
-        std::env::var_os("STVLA_ASSETS")
-            .map_or_else(|| shared.join("assets/simpler_bridge"), PathBuf::from),
-    );
+    let assets = AssetSource::resolve(None);
     let mut env = Env::new(EnvConfig {
         assets,
         width: 640,

@@ -8,7 +8,7 @@
 //! ```
 //!
 //! Arguments: task (short or SimplerEnv name), episode id, every how many steps to print
-//! (default 10). Assets from `STVLA_ASSETS` or `shared/assets/simpler_bridge`.
+//! (default 10). Assets as everywhere: `STVLA_ASSETS`, else `shared/assets/simpler_bridge`.
 
 use std::error::Error;
 
@@ -23,12 +23,8 @@ fn main() -> Result<(), Box<dyn Error>> {
     let task = Task::parse(task)?;
     let episode: usize = episode.parse()?;
     let every: usize = args.get(2).map_or(Ok(10), |s| s.parse())?;
-    let assets = std::env::var_os("STVLA_ASSETS").map_or_else(
-        || st_core::shared::shared_root().join("assets/simpler_bridge"),
-        Into::into,
-    );
     let mut env = Env::new(EnvConfig {
-        assets: AssetSource::Folder(assets),
+        assets: AssetSource::resolve(None),
         render: false,
         ..EnvConfig::default()
     })?;
