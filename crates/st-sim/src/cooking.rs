@@ -351,21 +351,20 @@ impl Hull {
         discarded
     }
 
-    /// `QuickHullFace::mergeAdjacentFace`: whether it completed, and the faces it discarded (the
-    /// opposite face is discarded even when it aborts, as in PhysX).
-    fn merge_adjacent(&mut self, face: usize, adj: usize) -> (bool, Vec<usize>) {
-        let opp_face = self.opp_face(adj);
-        let mut discarded = vec![opp_face];
-        self.f[opp_face].state = State::Deleted;
-        let opp = self.e[adj].twin;
-        let (mut adj_prev, mut adj_next) = (self.e[adj].prev, self.e[adj].next);
-        let (mut opp_prev, mut opp_next) = (self.e[opp].prev, self.e[opp].next);
+    /// From the shared edge `he`, past every further edge its face shares with the opposite
+    /// face: `(adj_prev, adj_next, opp_prev, opp_next)` around the shared run, `None` when the
+    /// run goes all the way round (a degenerate merge).
+    fn line_up(&self, he: usize) -> Option<(usize, usize, usize, usize)> {
+        let opp_face = self.opp_face(he);
+        let twin = self.e[he].twin;
+        let (mut adj_prev, mut adj_next) = (self.e[he].prev, self.e[he].next);
+        let (mut opp_prev, mut opp_next) = (self.e[twin].prev, self.e[twin].next);
         let brk = adj_prev;
         while self.opp_face(adj_prev) == opp_face {
             adj_prev = self.e[adj_prev].prev;
             opp_next = self.e[opp_next].next;
             if adj_prev == brk {
-                return (false, discarded);
+                return None;
             }
         }
         let brk = adj_next;
@@ -373,9 +372,21 @@ impl Hull {
             opp_prev = self.e[opp_prev].prev;
             adj_next = self.e[adj_next].next;
             if adj_next == brk {
-                return (false, discarded);
+                return None;
             }
         }
+        Some((adj_prev, adj_next, opp_prev, opp_next))
+    }
+
+    /// `QuickHullFace::mergeAdjacentFace`: whether it completed, and the faces it discarded (the
+    /// opposite face is discarded even when it aborts, as in PhysX).
+    fn merge_adjacent(&mut self, face: usize, adj: usize) -> (bool, Vec<usize>) {
+        let opp_face = self.opp_face(adj);
+        let mut discarded = vec![opp_face];
+        self.f[opp_face].state = State::Deleted;
+        let Some((adj_prev, adj_next, opp_prev, opp_next)) = self.line_up(adj) else {
+            return (false, discarded);
+        };
         let stop = self.e[opp_prev].next;
         let mut h = opp_next;
         while h != stop {
@@ -508,7 +519,6 @@ impl Hull {
     /// it stays convex, and only the two faces merge.
     fn can_merge(&self, he: usize) -> bool {
         let f1 = self.e[he].face;
-        let f2 = self.opp_face(he);
         let twin = self.e[he].twin;
         // The merged loop, starting as PhysX's copy does.
         let start = if self.f[f1].edge != he {
@@ -555,16 +565,9 @@ impl Hull {
                 }
             }
         }
-        let (mut adj_prev, mut adj_next) = (self.e[he].prev, self.e[he].next);
-        let (mut opp_prev, mut opp_next) = (self.e[twin].prev, self.e[twin].next);
-        while self.opp_face(adj_prev) == f2 {
-            adj_prev = self.e[adj_prev].prev;
-            opp_next = self.e[opp_next].next;
-        }
-        while self.opp_face(adj_next) == f2 {
-            opp_prev = self.e[opp_prev].prev;
-            adj_next = self.e[adj_next].next;
-        }
+        let Some((adj_prev, adj_next, opp_prev, opp_next)) = self.line_up(he) else {
+            return false;
+        };
         self.opp_face(opp_prev) != self.opp_face(adj_next)
             && self.opp_face(adj_prev) != self.opp_face(opp_next)
     }
