@@ -268,7 +268,7 @@ impl Hull {
         self.delete_face_points(f, None);
         self.f[f].state = State::Deleted;
         removed.push(f);
-        self.num_faces -= 1;
+        self.num_faces = self.num_faces.saturating_sub(1);
         let (edge0, mut edge) = match edge0 {
             None => (self.f[f].edge, self.f[f].edge),
             Some(e0) => (e0, self.e[e0].next),
@@ -437,7 +437,7 @@ impl Hull {
                 if !done {
                     return None;
                 }
-                self.num_faces -= discarded.len();
+                self.num_faces = self.num_faces.saturating_sub(discarded.len());
                 for d in discarded {
                     self.delete_face_points(d, Some(face));
                 }
@@ -590,7 +590,7 @@ impl Hull {
                     {
                         // PhysX ignores an aborted merge here and goes on.
                         let (_, discarded) = self.merge_adjacent(f, he);
-                        self.num_faces -= discarded.len();
+                        self.num_faces = self.num_faces.saturating_sub(discarded.len());
                         for d in discarded {
                             self.delete_face_points(d, Some(f));
                         }
