@@ -54,10 +54,10 @@ pub const EPISODE_SOLVER: Solver = Solver {
 /// PhysX: the spoon, released level, rolls -9.1, +9.9, -3.1, +4.1 degrees with 16 substeps and
 /// still rocks at 0.5 s (2 to 8 substeps: much the same, or it stops on a facet at 9.4), where
 /// PhysX's rolls -4.3, +5.5, -1.5, +2.1 and rests at 0.7; with one solve of 25 sweeps ours rolls
-/// -5.7, +5.8, -1.1, +1.7 and rests at 0.8. The eggplant then rolls over on the drainboard in
-/// episode 3 as the reference's does (in episode 2 it stays upright, where the reference's rolls
-/// over) and the other ten rest where the reference's do, with PhysX's damping 0.1 and no extra
-/// damping (BENCHMARKS.md, "Fidelity now").
+/// -5.7, +5.8, -1.1, +1.7 and rests at 0.8. With PhysX's damping 0.1 and no extra damping, and
+/// the sink as PhysX's planes ([`physx_shape`]), the eggplant rolls over on the drainboard in
+/// episodes 2 and 3 as the reference's does and the other ten rest where the reference's do
+/// (BENCHMARKS.md, "Fidelity now" and "Fidelity before" of 2026-12-21).
 pub const SETTLE_SOLVER: Solver = Solver {
     substeps: 1,
     sweeps: 25,
