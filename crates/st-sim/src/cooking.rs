@@ -767,7 +767,7 @@ fn cook_unguarded(points: &[[f32; 3]]) -> Option<CookedHull> {
     let (lo, hi, tolerance, plane_tolerance) = extremes(&pts);
     let (s, flip) = simplex(&pts, lo, hi, tolerance)?;
     let mut terminal = NONE;
-    loop {
+    'build: loop {
         let mut h = Hull {
             v: pts
                 .iter()
@@ -786,22 +786,15 @@ fn cook_unguarded(points: &[[f32; 3]]) -> Option<CookedHull> {
             unclaimed: Vec::new(),
         };
         h.add_simplex(s, flip);
-        let mut restart = false;
         while let Some((eye, face)) = h.next_point() {
             if eye == terminal {
                 break;
             }
-            match h.add_point(eye, face)? {
-                true => {}
-                false => {
-                    terminal = eye;
-                    restart = true;
-                    break;
-                }
+            if !h.add_point(eye, face)? {
+                // A merge failed: rebuild with this point as the last one added, as PhysX does.
+                terminal = eye;
+                continue 'build;
             }
-        }
-        if restart {
-            continue;
         }
         h.post_merge();
         let out = output(&h);
