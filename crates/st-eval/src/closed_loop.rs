@@ -72,6 +72,7 @@ mod tests {
             width: 64,
             height: 48,
             render,
+            layouts: st_sim::LayoutSet::Canonical,
         })
         .unwrap()
     }

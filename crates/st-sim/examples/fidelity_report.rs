@@ -56,6 +56,7 @@ fn main() {
         width: 640,
         height: 480,
         render: true,
+        layouts: st_sim::LayoutSet::Canonical,
     })
     .unwrap();
     println!("| task | src IoU (median, min) | tgt IoU (median, min) | src depth err median | tgt depth err median | replay TCP err median (worst ep) | final success agrees |");

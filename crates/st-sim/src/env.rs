@@ -11,6 +11,7 @@ use st_core::{Action, DepthMap, Intrinsics, Pose, Rgb8Image};
 use crate::assets::{load_background, load_info, load_object, AssetSource, ModelInfo, ObjectModel};
 use crate::camera::Camera;
 use crate::error::{Result, SimError};
+use crate::layouts::LayoutSet;
 use crate::mass::mass_properties;
 use crate::math::{to_pose, Iso, Quat, V3};
 use crate::mesh::RenderMesh;
@@ -21,7 +22,7 @@ use crate::physics::{
 };
 use crate::render::{label, DrawItem, Frame, Layer};
 use crate::robot::{JointKind, RobotModel};
-use crate::tasks::{layout, sink_pose, Task};
+use crate::tasks::{sink_pose, Task};
 
 /// Background colour without a background photo (primitive scenes).
 const PLAIN: [u8; 3] = [150, 150, 155];
@@ -104,6 +105,36 @@ pub fn compose_target(prev: &Iso, tcp_now: &V3, dp: &V3, drot: &V3) -> Iso {
     Iso::translation(dp.x, dp.y, dp.z) * about * prev
 }
 
+/// How far (metres) an object may end up from where it was dropped, in xy, and below the table
+/// top, before its layout counts as invalid.
+const SETTLE_LIMITS: (f64, f64) = (0.06, 0.08);
+
+/// Checks that both objects of a freshly settled layout rest near where they were dropped and not
+/// below the table top (an object that slid away, fell off or was knocked over by the other one
+/// makes the layout invalid).
+pub fn check_settled(
+    task: Task,
+    layouts: LayoutSet,
+    episode_id: usize,
+    lay: &crate::tasks::Layout,
+    src: &Iso,
+    tgt: &Iso,
+) -> Result<()> {
+    for (name, drop, rest) in [("source", &lay.source, src), ("target", &lay.target, tgt)] {
+        let d = drop.translation.vector - rest.translation.vector;
+        let z = rest.translation.vector.z;
+        if d.xy().norm() > SETTLE_LIMITS.0 || z < task.table_z() - SETTLE_LIMITS.1 {
+            return Err(SimError::Invalid(format!(
+                "layout {layouts} episode {episode_id} of {}: the {name} did not settle on the                  table (dropped at {:?}, rests at {:?})",
+                task.alias(),
+                drop.translation.vector.xy(),
+                rest.translation.vector
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Environment options.
 #[derive(Clone, Debug)]
 pub struct EnvConfig {
@@ -115,6 +146,8 @@ pub struct EnvConfig {
     pub height: usize,
     /// Render an observation on every step (off for fast rollouts).
     pub render: bool,
+    /// Which layouts [`Env::reset`]'s episode ids index.
+    pub layouts: LayoutSet,
 }
 
 impl Default for EnvConfig {
@@ -124,6 +157,7 @@ impl Default for EnvConfig {
             width: 640,
             height: 480,
             render: true,
+            layouts: LayoutSet::Canonical,
         }
     }
 }
@@ -203,6 +237,10 @@ pub struct PrivilegedState {
     pub target_com: V3,
     /// Link poses in the world by name.
     pub links: Vec<(String, Iso)>,
+    /// The fingers' joint target (0.038 open .. 0.014 closed, [`gripper_to_finger`]).
+    pub finger_target: f64,
+    /// The metric flags of the last step (all false after reset).
+    pub flags: StepFlags,
 }
 
 struct LoadedObject {
@@ -230,6 +268,8 @@ struct Episode {
     target: Iso,
     t: usize,
     streak: usize,
+    /// The last step's flags.
+    flags: StepFlags,
     /// The scenery that never moves, drawn once on the first render.
     scenery: OnceLock<Layer>,
 }
@@ -365,7 +405,8 @@ impl Env {
     /// x/y rotation locked, settles 0.5 s, unlocks and stops them (zero velocities, as
     /// SimplerEnv does), settles 0.5 s under PhysX's solver scheme ([`SETTLE_SOLVER`]), +1.5 s if
     /// the objects' speeds sum to more than 1 mm/s or 0.01 rad/s.
-    /// The layout is fixed by the episode id; `seed` is recorded with the episode (the settle is
+    /// The layout is fixed by the episode id within [`EnvConfig::layouts`] (an error when an
+    /// object does not settle on the table, [`check_settled`]); `seed` is recorded with the episode (the settle is
     /// deterministic, so equal inputs give bit-identical results).
     pub fn reset(&mut self, task: Task, episode_id: usize, seed: u64) -> Result<Observation> {
         self.reset_traced(task, episode_id, seed, None)
@@ -387,7 +428,7 @@ impl Env {
         seed: u64,
         trace: Option<&mut SettleTrace>,
     ) -> Result<Observation> {
-        let lay = layout(task, episode_id)?;
+        let lay = self.cfg.layouts.layout(task, episode_id)?;
         let (src_name, tgt_name) = task.models();
         let src = self.object(src_name, BodyKind::Dynamic)?;
         let tgt = self.object(tgt_name, BodyKind::Dynamic)?;
@@ -418,6 +459,14 @@ impl Env {
         let settled: Vec<Iso> = (0..world.objects.len())
             .map(|i| world.object_pose(i))
             .collect();
+        check_settled(
+            task,
+            self.cfg.layouts,
+            episode_id,
+            &lay,
+            &settled[si],
+            &settled[ti],
+        )?;
         let ext = |m: &ObjectModel| m.info.bbox.extents();
         let src_bbox = bbox_world(&settled[si], ext(&src.model));
         let tgt_bbox = bbox_world(&settled[ti], ext(&tgt.model));
@@ -443,6 +492,7 @@ impl Env {
             target,
             t: 0,
             streak: 0,
+            flags: StepFlags::default(),
             scenery: OnceLock::new(),
         });
         self.observe(true)
@@ -491,6 +541,7 @@ impl Env {
         }
         ep.t += 1;
         let flags = Self::evaluate(&self.robot, ep);
+        ep.flags = flags;
         let info = StepInfo {
             t: ep.t,
             flags,
@@ -682,6 +733,8 @@ impl Env {
             source_com: w.object_com(ep.src),
             target_com: w.object_com(ep.tgt),
             links,
+            finger_target: w.finger_target,
+            flags: ep.flags,
         })
     }
 

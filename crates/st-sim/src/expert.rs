@@ -299,3 +299,137 @@ impl Expert {
         ])
     }
 }
+
+/// The fingers' joint position when open ([`crate::env::gripper_to_finger`] of +1).
+const FINGER_OPEN: f64 = 0.038;
+/// The fingers' joint position when closed on nothing (gripper -1).
+const FINGER_CLOSED: f64 = 0.014;
+/// xy distance under which the TCP counts as above its goal (hysteresis-free: the goal is where
+/// the actions lead).
+const XY_TOL: f64 = 0.01;
+/// Distance under which a goal counts as reached.
+const REACHED: f64 = 0.003;
+/// Yaw error (radians) under which the gripper counts as aligned with the source.
+const YAW_TOL: f64 = 0.05;
+
+/// The reactive expert: the next action from the current state alone (TCP and controller
+/// target, the fingers, the objects' current poses and the last step's grasp and success
+/// flags), so that it can label any state a learner visits (DAgger) and recovers from
+/// perturbations. Its phases are those of [`Expert`], chosen by the state:
+/// - source grasped: lift it straight up to the carry height, carry it over the target, lower it
+///   to the release height (aiming the *source*, not the TCP, at the goals), then open;
+/// - source on the target and released: retreat upwards with the gripper open;
+/// - gripper closing: keep closing until the grasp registers; closed on nothing: open;
+/// - otherwise: rise to the approach height if low and off the source, turn the fingers across
+///   the source and move above it, descend to it with the gripper open, close.
+///
+/// Translations are clipped to [`MAX_TRANS`] per axis, the yaw to [`MAX_ROT`].
+#[derive(Clone, Copy, Debug)]
+pub struct ReactiveExpert {
+    /// The task.
+    pub task: Task,
+    /// The heights of the plan.
+    pub params: Params,
+}
+
+impl ReactiveExpert {
+    /// The reactive expert of `task` with the reference heights.
+    #[must_use]
+    pub fn new(task: Task) -> Self {
+        Self {
+            task,
+            params: Params::for_task(task),
+        }
+    }
+
+    /// The next action and the name of the phase it belongs to.
+    #[must_use]
+    pub fn act(&self, s: &PrivilegedState) -> (Action, &'static str) {
+        let inv = s.base.inverse();
+        let src = inv * s.source;
+        let tgt = inv * s.target;
+        let sp = src.translation.vector;
+        let tp = tgt.translation.vector;
+        let p = s.tcp_target_base.translation.vector;
+        let fingers = 0.5 * (s.qpos[6] + s.qpos[7]);
+        let closing = s.finger_target < 0.5 * (FINGER_OPEN + FINGER_CLOSED);
+        let pr = &self.params;
+        let mv = |d: V3, rz: f64, gripper: f32, name: &'static str| {
+            let clip = |v: f64| v.clamp(-MAX_TRANS, MAX_TRANS) as f32;
+            let a = [
+                clip(d.x),
+                clip(d.y),
+                clip(d.z),
+                0.0,
+                0.0,
+                rz.clamp(-MAX_ROT, MAX_ROT) as f32,
+                gripper,
+            ];
+            (Action::from_array(a), name)
+        };
+        let grasped = s.flags.is_src_obj_grasped;
+        if grasped && closing {
+            // Goals for the source, moved to the controller target by the source's offset
+            // from the measured TCP (the arm lags its target).
+            let lag = s.tcp_base.translation.vector - p;
+            let carry = tp.z + pr.carry_dz;
+            let off = V3::new(tp.x - sp.x, tp.y - sp.y, 0.0);
+            if off.norm() > XY_TOL {
+                if sp.z < carry - 0.05 && off.norm() > 2.0 * XY_TOL {
+                    return mv(V3::new(0.0, 0.0, carry - sp.z) + lag, 0.0, -1.0, "lift");
+                }
+                return mv(
+                    V3::new(off.x, off.y, carry - sp.z) + lag,
+                    0.0,
+                    -1.0,
+                    "carry",
+                );
+            }
+            // Lower until the source is at the release height (or below it: blocked by the
+            // target), then open.
+            let d = V3::new(off.x, off.y, tp.z + pr.place_dz - sp.z);
+            if d.z < -REACHED {
+                return mv(d + lag, 0.0, -1.0, "lower");
+            }
+            return mv(V3::zeros(), 0.0, 1.0, "open");
+        }
+        if !closing && fingers < FINGER_OPEN - 0.006 && (sp - p).norm() < 0.05 {
+            // Opening next to the source: wait for the fingers before moving.
+            return mv(V3::zeros(), 0.0, 1.0, "open");
+        }
+        if s.flags.src_on_target && !grasped {
+            let d = V3::new(0.0, 0.0, tp.z + pr.retreat_dz - p.z);
+            return mv(d.map(|v| v.max(0.0)), 0.0, 1.0, "retreat");
+        }
+        if closing {
+            // Closing at the source: wait while the fingers are still wide, then lift (the
+            // grasp registers once the source hangs in the fingers). Closed far from the source
+            // without a grasp: open again.
+            if (sp - p).norm() < 0.03 {
+                if fingers > FINGER_OPEN - 0.004 {
+                    return mv(V3::zeros(), 0.0, -1.0, "close");
+                }
+                return mv(V3::new(0.0, 0.0, MAX_TRANS), 0.0, -1.0, "lift");
+            }
+            return mv(V3::zeros(), 0.0, 1.0, "open");
+        }
+        let rz = if pr.align_yaw {
+            alignment_yaw(&s.tcp_target_base, &src)
+        } else {
+            0.0
+        };
+        let hover = sp.z + pr.approach_dz;
+        let off = V3::new(sp.x - p.x, sp.y - p.y, 0.0);
+        if off.norm() > XY_TOL || rz.abs() > YAW_TOL {
+            if p.z < hover - 0.02 && off.norm() > 2.0 * XY_TOL {
+                return mv(V3::new(0.0, 0.0, hover - p.z), rz, 1.0, "approach");
+            }
+            return mv(V3::new(off.x, off.y, hover - p.z), rz, 1.0, "approach");
+        }
+        let d = sp - p;
+        if d.norm() > REACHED {
+            return mv(d, rz, 1.0, "descend");
+        }
+        mv(V3::zeros(), 0.0, -1.0, "close")
+    }
+}

@@ -11,7 +11,7 @@ use st_core::Action;
 
 use crate::env::{Env, Observation, PrivilegedState};
 use crate::error::{Result, SimError};
-use crate::expert::{Expert, ExpertState, Params};
+use crate::expert::{Expert, ExpertState, Params, ReactiveExpert, MAX_ROT, MAX_TRANS};
 use crate::math::{pose7, Iso};
 use crate::metrics::{EpisodeScore, StepFlags};
 use crate::tasks::Task;
@@ -178,19 +178,79 @@ pub fn run_noisy_expert(
             "action noise must be a finite non-negative number of metres, got {sigma}"
         )));
     }
-    let labels = RefCell::new(Vec::<[f32; 7]>::new());
     let mut noise = Gaussian::new(seed ^ (episode_id as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     let mut expert: Option<Expert> = None;
-    let mut controller = |_: &Observation, s: &PrivilegedState| {
+    let mut controller = |s: &PrivilegedState| {
         let st = ExpertState::from_privileged(s);
         let e = expert.get_or_insert_with(|| Expert::new(&st, Params::for_task(task)));
         let clean = e.act(&st.tcp_target_base).to_array();
-        labels.borrow_mut().push(clean);
         let mut sent = clean;
         for v in &mut sent[..3] {
             *v += (sigma * noise.sample()) as f32;
         }
-        Ok((vec![Action::from_array(sent)], e.phase_name()))
+        (sent, clean, e.phase_name())
+    };
+    run_labelled(env, task, episode_id, seed, &mut controller, on_step)
+}
+
+/// Runs the reactive expert ([`ReactiveExpert`]) for the whole horizon of episode `episode_id`,
+/// after `perturb_steps` random actions (translations uniform within the expert's clip per
+/// axis, yaw within its rotation clip, the gripper open or closed at random, drawn from `seed`
+/// and `episode_id`): the expert then starts from a perturbed state. Every step's
+/// [`StepRecord::label`] is the reactive expert's action in the state the step started from
+/// (the perturbing steps' too). Equal inputs give bit-identical episodes.
+pub fn run_reactive_expert(
+    env: &mut Env,
+    task: Task,
+    episode_id: usize,
+    seed: u64,
+    perturb_steps: usize,
+    on_step: Option<OnStep<'_>>,
+) -> Result<EpisodeRecord> {
+    let expert = ReactiveExpert::new(task);
+    let mut noise = Gaussian::new(seed ^ (episode_id as u64).wrapping_mul(0xA24B_AED4_963E_E407));
+    let mut t = 0usize;
+    let mut controller = |s: &PrivilegedState| {
+        t += 1;
+        let (a, phase) = expert.act(s);
+        let label = a.to_array();
+        if t > perturb_steps {
+            return (label, label, phase);
+        }
+        let mut u = || 2.0 * noise.uniform() - 1.0;
+        let sent = [
+            (MAX_TRANS * u()) as f32,
+            (MAX_TRANS * u()) as f32,
+            (MAX_TRANS * u()) as f32,
+            0.0,
+            0.0,
+            (MAX_ROT * u()) as f32,
+            if u() > 0.0 { 1.0 } else { -1.0 },
+        ];
+        (sent, label, "perturb")
+    };
+    run_labelled(env, task, episode_id, seed, &mut controller, on_step)
+}
+
+/// A labelling controller: from the privileged state, the action to send, its label and the
+/// phase name.
+type Labeller<'a> = &'a mut dyn FnMut(&PrivilegedState) -> ([f32; 7], [f32; 7], &'static str);
+
+/// Runs `controller` closed loop, one action per step, and stores each step's label in
+/// [`StepRecord::label`] (also in the records `on_step` sees).
+fn run_labelled(
+    env: &mut Env,
+    task: Task,
+    episode_id: usize,
+    seed: u64,
+    controller: Labeller<'_>,
+    on_step: Option<OnStep<'_>>,
+) -> Result<EpisodeRecord> {
+    let labels = RefCell::new(Vec::<[f32; 7]>::new());
+    let mut step = |_: &Observation, s: &PrivilegedState| {
+        let (sent, label, phase) = controller(s);
+        labels.borrow_mut().push(label);
+        Ok((vec![Action::from_array(sent)], phase))
     };
     let mut user = on_step;
     let mut labelled = |o: &Observation, r: &StepRecord| -> Result<()> {
@@ -203,14 +263,7 @@ pub fn run_noisy_expert(
                 .and_then(|i| labels.borrow().get(i).copied());
         cb(o, &r)
     };
-    let mut rec = run_closed_loop(
-        env,
-        task,
-        episode_id,
-        seed,
-        &mut controller,
-        Some(&mut labelled),
-    )?;
+    let mut rec = run_closed_loop(env, task, episode_id, seed, &mut step, Some(&mut labelled))?;
     for (step, label) in rec.steps.iter_mut().zip(labels.borrow().iter()) {
         step.label = Some(*label);
     }

@@ -19,6 +19,7 @@ pub fn env(render: bool) -> Option<Env> {
             width: 640,
             height: 480,
             render,
+            layouts: st_sim::LayoutSet::Canonical,
         })
         .unwrap(),
     )

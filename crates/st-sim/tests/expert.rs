@@ -4,8 +4,8 @@
 
 mod common;
 
-use st_sim::rollout::{run_expert, run_noisy_expert};
-use st_sim::{AssetSource, Env, EnvConfig, Task};
+use st_sim::rollout::{run_expert, run_noisy_expert, run_reactive_expert};
+use st_sim::{AssetSource, Env, EnvConfig, LayoutSet, Task};
 
 #[test]
 #[ignore = "slow (96 episodes): run with --ignored; measured SR per task is in BENCHMARKS.md"]
@@ -123,6 +123,7 @@ fn primitives(width: usize, height: usize, render: bool) -> Env {
         width,
         height,
         render,
+        layouts: LayoutSet::Canonical,
     })
     .unwrap()
 }
@@ -181,9 +182,112 @@ fn bad_input_is_a_clear_error() {
         width: 64,
         height: 48,
         render: false,
+        layouts: LayoutSet::Canonical,
     })
     .err()
     .unwrap()
     .to_string();
     assert!(err.contains("wx250s.urdf"), "{err}");
+}
+
+/// An env on the real assets with the given layouts.
+fn real_env(layouts: LayoutSet) -> Option<Env> {
+    let a = common::assets()?;
+    Some(
+        Env::new(EnvConfig {
+            assets: AssetSource::Folder(a),
+            width: 64,
+            height: 48,
+            render: false,
+            layouts,
+        })
+        .unwrap(),
+    )
+}
+
+#[test]
+fn reactive_expert_solves_canonical_random_and_perturbed_episodes() {
+    // Six episodes per condition and task here, 24 per task in all, of which at least 23 must
+    // succeed (SR >= 0.95; the example `reactive_expert` measures 24 per condition,
+    // BENCHMARKS.md "Reactive expert").
+    let conditions = [
+        ("canonical", LayoutSet::Canonical, 0),
+        ("random:0", LayoutSet::Random { seed: 0 }, 0),
+        ("canonical perturbed", LayoutSet::Canonical, 4),
+        ("random:1 perturbed", LayoutSet::Random { seed: 1 }, 4),
+    ];
+    let mut failed: Vec<(Task, String)> = Vec::new();
+    for (name, layouts, perturb) in conditions {
+        let Some(mut env) = real_env(layouts) else {
+            return;
+        };
+        for task in Task::ALL {
+            for ep in 0..6 {
+                let rec = run_reactive_expert(&mut env, task, ep, 0, perturb, None).unwrap();
+                if !rec.score.success {
+                    failed.push((task, format!("{name} {ep}")));
+                }
+                if perturb > 0 {
+                    assert!(rec.steps[..perturb].iter().all(|s| s.phase == "perturb"));
+                    assert_ne!(rec.steps[0].label, Some(rec.steps[0].action));
+                }
+            }
+        }
+    }
+    for task in Task::ALL {
+        let n = failed.iter().filter(|(t, _)| *t == task).count();
+        assert!(n <= 1, "{}: {n} of 24 not solved: {failed:?}", task.alias());
+    }
+}
+
+#[test]
+fn reactive_expert_is_bit_identical_and_labels_every_step() {
+    let mut env = primitives(64, 48, false);
+    let a = run_reactive_expert(&mut env, Task::Carrot, 2, 5, 3, None).unwrap();
+    let b = run_reactive_expert(&mut env, Task::Carrot, 2, 5, 3, None).unwrap();
+    let c = run_reactive_expert(&mut env, Task::Carrot, 2, 6, 3, None).unwrap();
+    assert_eq!(a.steps, b.steps);
+    assert_ne!(a.steps, c.steps, "another seed, other perturbations");
+    assert!(a.steps.iter().all(|s| s.label.is_some()));
+    // After the perturbation the sent action is the label.
+    assert!(a.steps[3..].iter().all(|s| s.label == Some(s.action)));
+}
+
+#[test]
+fn random_layouts_settle_on_the_table_and_differ_from_canonical() {
+    let Some(mut rnd) = real_env(LayoutSet::Random { seed: 11 }) else {
+        return;
+    };
+    let mut canon = real_env(LayoutSet::Canonical).unwrap();
+    for task in Task::ALL {
+        canon.reset(task, 0, 0).unwrap();
+        let c0 = canon.state().unwrap();
+        for ep in [0, 1, 1000] {
+            // reset checks that both objects settle near their drop points, above the table.
+            rnd.reset(task, ep, 0).unwrap();
+            let s = rnd.state().unwrap();
+            for (name, p, c) in [
+                ("source", s.source_settled, c0.source_settled),
+                ("target", s.target_settled, c0.target_settled),
+            ] {
+                let z = p.translation.vector.z;
+                let zc = c.translation.vector.z;
+                assert!(
+                    (z - zc).abs() < 0.03,
+                    "{} {ep} {name}: rests at z {z}, canonical {zc}",
+                    task.alias()
+                );
+            }
+            assert!(
+                (s.source_settled.translation.vector - c0.source_settled.translation.vector).norm()
+                    > 1e-4
+            );
+        }
+    }
+    // Episode ids past the set's size are an error, not a panic.
+    let err = rnd
+        .reset(Task::Spoon, st_sim::layouts::MAX_RANDOM_EPISODES, 0)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("out of range"), "{err}");
 }

@@ -42,7 +42,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         Some(p) => p,
         None => default_checkpoint()?,
     };
-    let mut env = env_config("demo", a.assets.as_deref());
+    let mut env = env_config("demo", a.assets.as_deref(), "canonical")?;
     (env.width, env.height) = IMAGE;
     let info = evaluate(&Setting {
         label: Some("ST-VLA (default checkpoint, traces C/30)".into()),

@@ -78,6 +78,10 @@ struct RunArgs {
     /// primitive scenes).
     #[arg(long)]
     assets: Option<PathBuf>,
+    /// Episode layouts: `canonical` (SimplerEnv's 24 per task, the benchmark) or `random:SEED`
+    /// (held-out layouts drawn from a region covering SimplerEnv's; any episode id).
+    #[arg(long, default_value = "canonical")]
+    layouts: String,
 }
 
 /// Runs `stvla eval`.
@@ -90,7 +94,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 Some(p) => p,
                 None => default_checkpoint()?.display().to_string(),
             };
-            let mut env = env_config("eval", r.assets.as_deref());
+            let mut env = env_config("eval", r.assets.as_deref(), &r.layouts)?;
             env.width = r.width;
             env.height = r.height;
             let info = evaluate(&Setting {
@@ -139,7 +143,7 @@ pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
     let source = PolicySource::parse(&s.policy)?;
     let mut stvla = s.stvla.clone();
     let mut run = serde_json::json!({"policy": source.name(), "seed": s.seed,
-        "image": [s.env.width, s.env.height]});
+        "image": [s.env.width, s.env.height], "layouts": s.env.layouts.to_string()});
     if let PolicySource::Checkpoint(_) = source {
         run["traces"] = stvla.traces.name().into();
         run["buffer"] = stvla.buffer.into();
@@ -160,7 +164,7 @@ pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
     let factory = source.factory(&stvla)?;
     let plan = EvalPlan {
         tasks: parse_tasks(&s.tasks)?,
-        episodes: parse_episodes(&s.episodes)?,
+        episodes: parse_episodes(&s.episodes, s.env.layouts.len())?,
         seed: s.seed,
         jobs: s.jobs.max(1),
         video_width: s.video_width,
@@ -224,6 +228,9 @@ struct SweepFile {
     width: usize,
     #[serde(default = "height")]
     height: usize,
+    /// `canonical` (default) or `random:SEED`.
+    #[serde(default = "canonical")]
+    layouts: String,
     run: Vec<SweepRun>,
 }
 
@@ -255,6 +262,10 @@ struct SweepRun {
 
 fn all() -> String {
     "all".into()
+}
+
+fn canonical() -> String {
+    "canonical".into()
 }
 fn all_episodes() -> String {
     "0..24".into()
@@ -298,7 +309,7 @@ fn sweep(config: &Path) -> anyhow::Result<()> {
         "{}: no [[run]] table",
         config.display()
     );
-    let mut env = env_config("eval", file.assets.as_deref());
+    let mut env = env_config("eval", file.assets.as_deref(), &file.layouts)?;
     env.width = file.width;
     env.height = file.height;
     let mut rows = Vec::new();

@@ -4,9 +4,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use st_sim::rollout::{
-    load_actions, replay, replay_json, run_expert, run_noisy_expert, write_render, StepRecord,
+    load_actions, replay, replay_json, run_expert, run_noisy_expert, run_reactive_expert,
+    write_render, StepRecord,
 };
-use st_sim::{AssetSource, Env, EnvConfig, Task};
+use st_sim::{AssetSource, Env, EnvConfig, LayoutSet, Task};
 
 use super::policy::{PolicySource, StVlaArgs};
 
@@ -17,6 +18,10 @@ pub struct Args {
     /// `../shared/assets/simpler_bridge`, else a primitive scene).
     #[arg(long, global = true)]
     assets: Option<PathBuf>,
+    /// Episode layouts: `canonical` (SimplerEnv's 24 per task) or `random:SEED` (drawn from a
+    /// region covering SimplerEnv's and beyond; any episode id).
+    #[arg(long, global = true, default_value = "canonical")]
+    layouts: String,
     /// What to do.
     #[command(subcommand)]
     command: Cmd,
@@ -64,6 +69,14 @@ struct RecordArgs {
     /// Store only the episodes the expert completed (success).
     #[arg(long)]
     only_successful: bool,
+    /// `plan` (the reference rollouts' expert, planned from the settled poses) or `reactive`
+    /// (acts from the current state; with `--perturb-steps` it starts from perturbed states).
+    #[arg(long, default_value = "plan")]
+    expert: String,
+    /// Random actions before the reactive expert takes over (recorded with their own actions
+    /// as labels is never wanted: those steps are labelled with the reactive expert's action).
+    #[arg(long, default_value_t = 0)]
+    perturb_steps: usize,
 }
 
 #[derive(clap::Args, Debug)]
@@ -71,7 +84,7 @@ struct Common {
     /// spoon, carrot, stack, eggplant, or SimplerEnv's name (e.g. widowx_carrot_on_plate).
     #[arg(long)]
     task: String,
-    /// Episode id, 0..24.
+    /// Episode id (0..24 on canonical layouts).
     #[arg(long, default_value_t = 0)]
     episode: usize,
     /// Seed recorded with the episode.
@@ -127,39 +140,44 @@ struct ReplayArgs {
 
 /// The simulator settings for `assets` (resolved as `AssetSource::resolve` does), saying which
 /// scenes are in use; `tool` names the command in that line.
-pub(crate) fn env_config(tool: &str, assets: Option<&Path>) -> EnvConfig {
+pub(crate) fn env_config(
+    tool: &str,
+    assets: Option<&Path>,
+    layouts: &str,
+) -> anyhow::Result<EnvConfig> {
     let source = AssetSource::resolve(assets);
-    eprintln!("stvla {tool}: {}", source.describe());
-    EnvConfig {
+    let layouts = LayoutSet::parse(layouts)?;
+    eprintln!("stvla {tool}: {}, {layouts} layouts", source.describe());
+    Ok(EnvConfig {
         assets: source,
+        layouts,
         ..EnvConfig::default()
-    }
+    })
 }
 
-fn env(assets: Option<&Path>, width: usize, height: usize, render: bool) -> anyhow::Result<Env> {
+fn env(cfg: &EnvConfig, width: usize, height: usize, render: bool) -> anyhow::Result<Env> {
     Ok(Env::new(EnvConfig {
         width,
         height,
         render,
-        ..env_config("sim", assets)
+        ..cfg.clone()
     })?)
 }
 
 fn task_of(c: &Common) -> anyhow::Result<Task> {
     let t = Task::parse(&c.task)?;
-    if c.episode >= st_sim::tasks::EPISODES {
-        return Err(st_sim::SimError::EpisodeOutOfRange(c.episode).into());
-    }
     Ok(t)
 }
 
 /// Runs `stvla sim`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let assets = args.assets.as_deref();
+    let cfg = env_config("sim", args.assets.as_deref(), &args.layouts)?;
+    let check = |c: &Common| parse_episodes(&c.episode.to_string(), cfg.layouts.len());
     match args.command {
         Cmd::Render(a) => {
             let task = task_of(&a.common)?;
-            let mut env = env(assets, a.width, a.height, true)?;
+            check(&a.common)?;
+            let mut env = env(&cfg, a.width, a.height, true)?;
             let obs = env.reset(task, a.common.episode, a.common.seed)?;
             write_render(&env, &obs, &a.out)?;
             println!(
@@ -170,8 +188,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         Cmd::Replay(a) => {
             let task = task_of(&a.common)?;
+            check(&a.common)?;
             let actions = load_actions(&a.actions)?;
-            let mut env = env(assets, 640, 480, false)?;
+            let mut env = env(&cfg, 640, 480, false)?;
             let (initial, rec) = replay(&mut env, task, a.common.episode, a.common.seed, &actions)?;
             let text = serde_json::to_string_pretty(&replay_json(&initial, &rec))?;
             st_core::io::write_atomic(&a.out, text.as_bytes())?;
@@ -184,13 +203,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
             Ok(())
         }
-        Cmd::Run(a) => run_episode(assets, &a),
-        Cmd::Record(a) => record(assets, &a),
+        Cmd::Run(a) => {
+            check(&a.common)?;
+            run_episode(&cfg, &a)
+        }
+        Cmd::Record(a) => record(&cfg, &a),
     }
 }
 
-/// Parses `A..B` (end exclusive) or `a,b,c`, every id in `0..24`.
-pub(crate) fn parse_episodes(s: &str) -> anyhow::Result<Vec<usize>> {
+/// Parses `A..B` (end exclusive) or `a,b,c`, every id in `0..max` (24 on canonical layouts).
+pub(crate) fn parse_episodes(s: &str, max: usize) -> anyhow::Result<Vec<usize>> {
     let ids: Vec<usize> = if let Some((a, b)) = s.split_once("..") {
         let a: usize = a
             .trim()
@@ -213,8 +235,11 @@ pub(crate) fn parse_episodes(s: &str) -> anyhow::Result<Vec<usize>> {
     if ids.is_empty() {
         anyhow::bail!("--episodes {s:?} selects no episode");
     }
-    if let Some(&bad) = ids.iter().find(|&&i| i >= st_sim::tasks::EPISODES) {
-        return Err(st_sim::SimError::EpisodeOutOfRange(bad).into());
+    if let Some(&bad) = ids.iter().find(|&&i| i >= max) {
+        if max == st_sim::tasks::EPISODES {
+            return Err(st_sim::SimError::EpisodeOutOfRange(bad).into());
+        }
+        anyhow::bail!("--episodes {s:?}: episode id {bad} is out of range: expected 0..{max}");
     }
     Ok(ids)
 }
@@ -226,11 +251,22 @@ pub(crate) fn parse_tasks(s: &str) -> anyhow::Result<Vec<Task>> {
     Ok(s.split(',').map(Task::parse).collect::<Result<_, _>>()?)
 }
 
-fn record(assets: Option<&Path>, a: &RecordArgs) -> anyhow::Result<()> {
+fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
     use st_core::episode::{Episode, EpisodeMeta, Metric, Step};
     let tasks = parse_tasks(&a.tasks)?;
-    let ids = parse_episodes(&a.episodes)?;
-    let mut env = env(assets, a.width, a.height, true)?;
+    let ids = parse_episodes(&a.episodes, cfg.layouts.len())?;
+    let reactive = match a.expert.as_str() {
+        "plan" => false,
+        "reactive" => true,
+        other => anyhow::bail!("--expert {other:?}: expected `plan` or `reactive`"),
+    };
+    if a.perturb_steps > 0 && !reactive {
+        anyhow::bail!("--perturb-steps needs --expert reactive (the plan expert cannot recover)");
+    }
+    if reactive && a.action_noise > 0.0 {
+        anyhow::bail!("--action-noise is for --expert plan; use --perturb-steps with reactive");
+    }
+    let mut env = env(cfg, a.width, a.height, true)?;
     let mut store = st_data::EpisodeStore::open_or_create(&a.out)?;
     let bar = indicatif::ProgressBar::new((tasks.len() * ids.len()) as u64);
     bar.set_style(
@@ -253,6 +289,12 @@ fn record(assets: Option<&Path>, a: &RecordArgs) -> anyhow::Result<()> {
             meta.extra
                 .insert("assets".into(), env.config().assets.describe());
             meta.extra.insert("policy".into(), "scripted".into());
+            meta.extra.insert("layouts".into(), cfg.layouts.to_string());
+            meta.extra.insert("expert".into(), a.expert.clone());
+            if a.perturb_steps > 0 {
+                meta.extra
+                    .insert("perturb_steps".into(), a.perturb_steps.to_string());
+            }
             if a.action_noise > 0.0 {
                 meta.extra
                     .insert("action_noise_m".into(), a.action_noise.to_string());
@@ -289,7 +331,9 @@ fn record(assets: Option<&Path>, a: &RecordArgs) -> anyhow::Result<()> {
                 pending = Some(obs.clone());
                 Ok(())
             };
-            let rec = if a.action_noise > 0.0 {
+            let rec = if reactive {
+                run_reactive_expert(&mut env, task, id, a.seed, a.perturb_steps, Some(&mut cb))?
+            } else if a.action_noise > 0.0 {
                 run_noisy_expert(&mut env, task, id, a.seed, a.action_noise, Some(&mut cb))?
             } else {
                 run_expert(&mut env, task, id, a.seed, Some(&mut cb))?
@@ -325,13 +369,13 @@ fn record(assets: Option<&Path>, a: &RecordArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn run_episode(assets: Option<&Path>, a: &RunArgs) -> anyhow::Result<()> {
+fn run_episode(cfg: &EnvConfig, a: &RunArgs) -> anyhow::Result<()> {
     let task = task_of(&a.common)?;
     let source = PolicySource::parse(&a.policy)?;
     let mut policy = source.factory(&a.stvla)?()?;
     let want_gif = a.gif_width > 0;
     let needs_images = !matches!(source, PolicySource::Scripted);
-    let mut env = env(assets, 640, 480, want_gif || needs_images)?;
+    let mut env = env(cfg, 640, 480, want_gif || needs_images)?;
     let mut video = st_eval::video::Video::new(a.gif_width);
     let mut frame_error = None;
     let mut cb = |obs: &st_sim::Observation, _r: &StepRecord| -> st_sim::error::Result<()> {
