@@ -3,8 +3,8 @@
 use st_policy::{Policy, PolicyError, PolicyObservation};
 use st_sim::adapter::env_action;
 use st_sim::env::PrivilegedState;
-use st_sim::expert::ExpertState;
-use st_sim::rollout::{run_closed_loop, EpisodeRecord, OnStep};
+use st_sim::expert::{ExpertState, ReactiveExpert};
+use st_sim::rollout::{run_closed_loop, run_labelled, EpisodeRecord, Gaussian, OnStep};
 use st_sim::{Env, Observation, SimError, Task};
 
 use crate::error::{EvalError, Result};
@@ -53,6 +53,57 @@ pub fn run_episode(
             }
         };
     let result = run_closed_loop(env, task, episode_id, seed, &mut controller, on_step);
+    match (result, failure) {
+        (_, Some(e)) => Err(EvalError::Policy(e)),
+        (r, None) => Ok(r?),
+    }
+}
+
+/// Runs episode `episode_id` of `task` with DAgger's mixture (Ross, Gordon, Bagnell 2011): at
+/// each step the reactive expert ([`ReactiveExpert`]) labels the state, and the action sent is
+/// the expert's with probability `beta` and the policy's (the first of its chunk) otherwise.
+/// Every step's [`st_sim::rollout::StepRecord::label`] is the expert's action, so the visited
+/// states become expert-labelled training samples. The mixture is drawn from `seed` and
+/// `episode_id`: equal inputs (and a deterministic policy) give bit-identical episodes.
+pub fn run_dagger_episode(
+    env: &mut Env,
+    policy: &mut dyn Policy,
+    task: Task,
+    episode_id: usize,
+    seed: u64,
+    beta: f64,
+    on_step: Option<OnStep<'_>>,
+) -> Result<EpisodeRecord> {
+    if !(0.0..=1.0).contains(&beta) {
+        return Err(EvalError::Invalid(format!(
+            "beta (the expert's share of the executed actions) must be in 0..1, got {beta}"
+        )));
+    }
+    policy.reset();
+    let expert = ReactiveExpert::new(task);
+    let mut coin = Gaussian::new(seed ^ (episode_id as u64).wrapping_mul(0xD1B5_4A32_D192_ED03));
+    let mut failure: Option<PolicyError> = None;
+    let mut controller = |obs: &Observation, s: &PrivilegedState| {
+        let (a, phase) = expert.act(s);
+        let label = a.to_array();
+        if coin.uniform() <= beta {
+            return Ok((label, label, phase));
+        }
+        match policy.infer(&policy_observation(obs, s)) {
+            Ok(chunk) => {
+                let first = chunk.actions.first().map(env_action).ok_or_else(|| {
+                    SimError::Invalid("the policy returned an empty action chunk".into())
+                })?;
+                Ok((first.to_array(), label, "policy"))
+            }
+            Err(e) => {
+                let msg = e.to_string();
+                failure = Some(e);
+                Err(SimError::Invalid(msg))
+            }
+        }
+    };
+    let result = run_labelled(env, task, episode_id, seed, &mut controller, on_step);
     match (result, failure) {
         (_, Some(e)) => Err(EvalError::Policy(e)),
         (r, None) => Ok(r?),
@@ -117,5 +168,56 @@ mod tests {
         let err = run_episode(&mut e, &mut Broken, Task::Spoon, 0, 0, None).unwrap_err();
         assert!(matches!(err, EvalError::Policy(_)), "{err}");
         assert!(err.to_string().contains("boom"), "{err}");
+    }
+
+    /// A policy that always asks for the same raw action.
+    struct Still;
+    impl Policy for Still {
+        fn metadata(&self) -> st_policy::PolicyMetadata {
+            ScriptedPolicy::new().metadata()
+        }
+        fn reset(&mut self) {}
+        fn infer(
+            &mut self,
+            _: &PolicyObservation,
+        ) -> std::result::Result<st_policy::ActionChunk, PolicyError> {
+            Ok(st_policy::ActionChunk {
+                actions: vec![st_core::Action::from_array([
+                    0.0, 0.0, 0.005, 0.0, 0.0, 0.0, 1.0,
+                ])],
+            })
+        }
+    }
+
+    #[test]
+    fn dagger_episodes_label_the_learners_states_with_the_expert() {
+        let mut e = env(false);
+        // beta 0: the learner acts at every step, the expert labels every state.
+        let learner =
+            run_dagger_episode(&mut e, &mut Still, Task::Carrot, 1, 0, 0.0, None).unwrap();
+        assert!(!learner.score.success);
+        let sent = env_action(&st_core::Action::from_array([
+            0.0, 0.0, 0.005, 0.0, 0.0, 0.0, 1.0,
+        ]));
+        assert!(learner.steps.iter().all(|s| s.action == sent.to_array()));
+        assert!(learner.steps.iter().all(|s| s.phase == "policy"));
+        let labels: Vec<[f32; 7]> = learner.steps.iter().map(|s| s.label.unwrap()).collect();
+        assert!(labels.iter().any(|l| l[..3] != sent.to_array()[..3]));
+        // beta 1: the expert acts, and solves the episode.
+        let expert = run_dagger_episode(&mut e, &mut Still, Task::Carrot, 1, 0, 1.0, None).unwrap();
+        assert!(expert.score.success);
+        assert!(expert.steps.iter().all(|s| s.label == Some(s.action)));
+        // A mixture: both act, and the same seed gives the same episode.
+        let a = run_dagger_episode(&mut e, &mut Still, Task::Carrot, 1, 3, 0.5, None).unwrap();
+        let b = run_dagger_episode(&mut e, &mut Still, Task::Carrot, 1, 3, 0.5, None).unwrap();
+        assert_eq!(a.steps, b.steps);
+        let by_policy = a.steps.iter().filter(|s| s.phase == "policy").count();
+        assert!(
+            by_policy > 10 && by_policy < 50,
+            "{by_policy} of 60 by the policy"
+        );
+        let err =
+            run_dagger_episode(&mut e, &mut Still, Task::Carrot, 1, 0, 1.5, None).unwrap_err();
+        assert!(err.to_string().contains("beta"), "{err}");
     }
 }

@@ -20,6 +20,9 @@ pub enum EvalError {
         /// What went wrong.
         message: String,
     },
+    /// An argument outside what is allowed.
+    #[error("{0}")]
+    Invalid(String),
     /// The output folder holds a run with other settings.
     #[error("{0}")]
     Mismatch(String),

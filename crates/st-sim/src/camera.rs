@@ -5,7 +5,57 @@ use st_core::Intrinsics;
 
 use crate::math::{Iso, V3};
 
-/// A pinhole camera: intrinsics, image size and the world-to-camera transform (OpenCV axes).
+/// A directional light: where its light travels (world frame) and its colour (linear RGB).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DirectionalLight {
+    /// Direction the light travels in, world frame (normalised when shading).
+    pub direction: [f32; 3],
+    /// Colour (linear RGB, SAPIEN's units: a white surface facing it reflects `colour / pi`).
+    pub color: [f32; 3],
+}
+
+/// The scene lights of a setup, as SimplerEnv's `_setup_lighting` puts them (shadows off).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Lighting {
+    /// Ambient light (linear RGB), multiplied by the base colour.
+    pub ambient: [f32; 3],
+    /// Directional lights.
+    pub directional: Vec<DirectionalLight>,
+}
+
+impl Lighting {
+    /// The flat-table Bridge tasks: ambient 0.3, a 2.2 light from above and two 0.7 side lights.
+    #[must_use]
+    pub fn flat_table() -> Self {
+        let d = |direction: [f32; 3], c: f32| DirectionalLight {
+            direction,
+            color: [c; 3],
+        };
+        Self {
+            ambient: [0.3; 3],
+            directional: vec![
+                d([0.0, 0.0, -1.0], 2.2),
+                d([-1.0, -0.5, -1.0], 0.7),
+                d([1.0, 1.0, -1.0], 0.7),
+            ],
+        }
+    }
+
+    /// The sink setup (eggplant task): ambient 0.3 and one 0.3 light from above.
+    #[must_use]
+    pub fn sink() -> Self {
+        Self {
+            ambient: [0.3; 3],
+            directional: vec![DirectionalLight {
+                direction: [0.0, 0.0, -1.0],
+                color: [0.3; 3],
+            }],
+        }
+    }
+}
+
+/// A pinhole camera: intrinsics, image size and the world-to-camera transform (OpenCV axes), with
+/// the lights of the scene it looks at (they come with the camera set-up: flat table or sink).
 #[derive(Clone, Debug)]
 pub struct Camera {
     /// Image width in pixels.
@@ -16,6 +66,8 @@ pub struct Camera {
     pub intrinsics: Intrinsics,
     /// World to camera.
     pub world_to_cam: Iso,
+    /// The scene lights used for shading.
+    pub lighting: Lighting,
 }
 
 /// SimplerEnv's K at 640x480.
@@ -36,29 +88,36 @@ impl Camera {
     /// The flat-table camera (spoon, carrot, stack), world-to-camera as SimplerEnv measured it.
     #[must_use]
     pub fn flat() -> Self {
-        Self::full(from_rows([
-            [-0.483_933, 0.875_106, 0.0, -0.093_381_5],
-            [0.602_558, 0.333_214, -0.725_184, 0.740_757],
-            [-0.634_613, -0.350_941, -0.688_555, 1.006_19],
-        ]))
+        Self::full(
+            from_rows([
+                [-0.483_933, 0.875_106, 0.0, -0.093_381_5],
+                [0.602_558, 0.333_214, -0.725_184, 0.740_757],
+                [-0.634_613, -0.350_941, -0.688_555, 1.006_19],
+            ]),
+            Lighting::flat_table(),
+        )
     }
 
     /// The sink-setup camera (eggplant).
     #[must_use]
     pub fn sink() -> Self {
-        Self::full(from_rows([
-            [-0.41036, 0.91192, 0.0, -0.19287],
-            [0.63068, 0.28381, -0.72228, 0.73701],
-            [-0.65866, -0.29640, -0.69160, 1.02324],
-        ]))
+        Self::full(
+            from_rows([
+                [-0.41036, 0.91192, 0.0, -0.19287],
+                [0.63068, 0.28381, -0.72228, 0.73701],
+                [-0.65866, -0.29640, -0.69160, 1.02324],
+            ]),
+            Lighting::sink(),
+        )
     }
 
-    fn full(world_to_cam: Iso) -> Self {
+    fn full(world_to_cam: Iso, lighting: Lighting) -> Self {
         Self {
             width: 640,
             height: 480,
             intrinsics: Intrinsics::new(K_FULL[0], K_FULL[1], K_FULL[2], K_FULL[3]),
             world_to_cam,
+            lighting,
         }
     }
 
@@ -72,6 +131,7 @@ impl Camera {
             height,
             intrinsics: self.intrinsics.scaled(sx, sy),
             world_to_cam: self.world_to_cam,
+            lighting: self.lighting.clone(),
         }
     }
 

@@ -180,7 +180,7 @@ pub fn run_noisy_expert(
     }
     let mut noise = Gaussian::new(seed ^ (episode_id as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     let mut expert: Option<Expert> = None;
-    let mut controller = |s: &PrivilegedState| {
+    let mut controller = |_: &Observation, s: &PrivilegedState| {
         let st = ExpertState::from_privileged(s);
         let e = expert.get_or_insert_with(|| Expert::new(&st, Params::for_task(task)));
         let clean = e.act(&st.tcp_target_base).to_array();
@@ -188,7 +188,7 @@ pub fn run_noisy_expert(
         for v in &mut sent[..3] {
             *v += (sigma * noise.sample()) as f32;
         }
-        (sent, clean, e.phase_name())
+        Ok((sent, clean, e.phase_name()))
     };
     run_labelled(env, task, episode_id, seed, &mut controller, on_step)
 }
@@ -210,12 +210,12 @@ pub fn run_reactive_expert(
     let expert = ReactiveExpert::new(task);
     let mut noise = Gaussian::new(seed ^ (episode_id as u64).wrapping_mul(0xA24B_AED4_963E_E407));
     let mut t = 0usize;
-    let mut controller = |s: &PrivilegedState| {
+    let mut controller = |_: &Observation, s: &PrivilegedState| {
         t += 1;
         let (a, phase) = expert.act(s);
         let label = a.to_array();
         if t > perturb_steps {
-            return (label, label, phase);
+            return Ok((label, label, phase));
         }
         let mut u = || 2.0 * noise.uniform() - 1.0;
         let sent = [
@@ -227,18 +227,19 @@ pub fn run_reactive_expert(
             (MAX_ROT * u()) as f32,
             if u() > 0.0 { 1.0 } else { -1.0 },
         ];
-        (sent, label, "perturb")
+        Ok((sent, label, "perturb"))
     };
     run_labelled(env, task, episode_id, seed, &mut controller, on_step)
 }
 
-/// A labelling controller: from the privileged state, the action to send, its label and the
-/// phase name.
-type Labeller<'a> = &'a mut dyn FnMut(&PrivilegedState) -> ([f32; 7], [f32; 7], &'static str);
+/// A labelling controller: from the newest observation and the privileged state, the action to
+/// send, its label and the phase name.
+pub type Labeller<'a> =
+    &'a mut dyn FnMut(&Observation, &PrivilegedState) -> Result<([f32; 7], [f32; 7], &'static str)>;
 
 /// Runs `controller` closed loop, one action per step, and stores each step's label in
 /// [`StepRecord::label`] (also in the records `on_step` sees).
-fn run_labelled(
+pub fn run_labelled(
     env: &mut Env,
     task: Task,
     episode_id: usize,
@@ -247,8 +248,8 @@ fn run_labelled(
     on_step: Option<OnStep<'_>>,
 ) -> Result<EpisodeRecord> {
     let labels = RefCell::new(Vec::<[f32; 7]>::new());
-    let mut step = |_: &Observation, s: &PrivilegedState| {
-        let (sent, label, phase) = controller(s);
+    let mut step = |o: &Observation, s: &PrivilegedState| {
+        let (sent, label, phase) = controller(o, s)?;
         labels.borrow_mut().push(label);
         Ok((vec![Action::from_array(sent)], phase))
     };
@@ -271,20 +272,23 @@ fn run_labelled(
 }
 
 /// Standard normal samples from splitmix64 and the Box-Muller transform.
-struct Gaussian {
+pub struct Gaussian {
     state: u64,
     spare: Option<f64>,
 }
 
 impl Gaussian {
-    fn new(seed: u64) -> Self {
+    /// A stream seeded with `seed`.
+    #[must_use]
+    pub fn new(seed: u64) -> Self {
         Self {
             state: seed,
             spare: None,
         }
     }
 
-    fn uniform(&mut self) -> f64 {
+    /// A uniform sample in (0, 1].
+    pub fn uniform(&mut self) -> f64 {
         self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.state;
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -294,7 +298,8 @@ impl Gaussian {
         ((z >> 11) as f64 + 1.0) / 9_007_199_254_740_992.0
     }
 
-    fn sample(&mut self) -> f64 {
+    /// A standard normal sample.
+    pub fn sample(&mut self) -> f64 {
         if let Some(s) = self.spare.take() {
             return s;
         }

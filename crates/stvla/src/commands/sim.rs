@@ -77,6 +77,17 @@ struct RecordArgs {
     /// as labels is never wanted: those steps are labelled with the reactive expert's action).
     #[arg(long, default_value_t = 0)]
     perturb_steps: usize,
+    /// DAgger data: roll out this learner (a checkpoint directory or `ws://HOST:PORT`) and label
+    /// every visited state with the reactive expert's action (implies `--expert reactive`).
+    #[arg(long)]
+    policy: Option<String>,
+    /// With `--policy`: the probability that a step executes the expert's action instead of the
+    /// learner's (DAgger's beta; 0 = the learner only).
+    #[arg(long, default_value_t = 0.0)]
+    beta: f64,
+    /// ST-VLA settings, for a checkpoint `--policy`.
+    #[command(flatten)]
+    stvla: StVlaArgs,
 }
 
 #[derive(clap::Args, Debug)]
@@ -256,9 +267,23 @@ fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
     let tasks = parse_tasks(&a.tasks)?;
     let ids = parse_episodes(&a.episodes, cfg.layouts.len())?;
     let reactive = match a.expert.as_str() {
-        "plan" => false,
+        "plan" => a.policy.is_some(),
         "reactive" => true,
         other => anyhow::bail!("--expert {other:?}: expected `plan` or `reactive`"),
+    };
+    let mut learner = match &a.policy {
+        Some(p) => {
+            if a.perturb_steps > 0 || a.action_noise > 0.0 {
+                anyhow::bail!(
+                    "--policy (DAgger) takes --beta, not --perturb-steps or --action-noise"
+                );
+            }
+            let source = PolicySource::parse(p)?;
+            let mut stvla = a.stvla.clone();
+            stvla.seed = a.seed;
+            Some(source.factory(&stvla)?()?)
+        }
+        None => None,
     };
     if a.perturb_steps > 0 && !reactive {
         anyhow::bail!("--perturb-steps needs --expert reactive (the plan expert cannot recover)");
@@ -288,9 +313,15 @@ fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
             };
             meta.extra
                 .insert("assets".into(), env.config().assets.describe());
-            meta.extra.insert("policy".into(), "scripted".into());
+            let who = a.policy.as_deref().unwrap_or("scripted");
+            meta.extra.insert("policy".into(), who.into());
+            if a.policy.is_some() {
+                meta.extra.insert("dagger_beta".into(), a.beta.to_string());
+                meta.extra.insert("label".into(), "reactive expert".into());
+            }
             meta.extra.insert("layouts".into(), cfg.layouts.to_string());
-            meta.extra.insert("expert".into(), a.expert.clone());
+            let expert_name = if reactive { "reactive" } else { "plan" };
+            meta.extra.insert("expert".into(), expert_name.into());
             if a.perturb_steps > 0 {
                 meta.extra
                     .insert("perturb_steps".into(), a.perturb_steps.to_string());
@@ -331,7 +362,17 @@ fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
                 pending = Some(obs.clone());
                 Ok(())
             };
-            let rec = if reactive {
+            let rec = if let Some(policy) = learner.as_mut() {
+                st_eval::closed_loop::run_dagger_episode(
+                    &mut env,
+                    policy.as_mut(),
+                    task,
+                    id,
+                    a.seed,
+                    a.beta,
+                    Some(&mut cb),
+                )?
+            } else if reactive {
                 run_reactive_expert(&mut env, task, id, a.seed, a.perturb_steps, Some(&mut cb))?
             } else if a.action_noise > 0.0 {
                 run_noisy_expert(&mut env, task, id, a.seed, a.action_noise, Some(&mut cb))?
