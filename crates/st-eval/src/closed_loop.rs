@@ -182,9 +182,7 @@ mod tests {
             _: &PolicyObservation,
         ) -> std::result::Result<st_policy::ActionChunk, PolicyError> {
             Ok(st_policy::ActionChunk {
-                actions: vec![st_core::Action::from_array([
-                    0.0, 0.0, 0.005, 0.0, 0.0, 0.0, 1.0,
-                ])],
+                actions: vec![[0.0, 0.0, 0.005, 0.0, 0.0, 0.0, 1.0]],
             })
         }
     }
@@ -196,9 +194,7 @@ mod tests {
         let learner =
             run_dagger_episode(&mut e, &mut Still, Task::Carrot, 1, 0, 0.0, None).unwrap();
         assert!(!learner.score.success);
-        let sent = env_action(&st_core::Action::from_array([
-            0.0, 0.0, 0.005, 0.0, 0.0, 0.0, 1.0,
-        ]));
+        let sent = env_action(&[0.0, 0.0, 0.005, 0.0, 0.0, 0.0, 1.0]);
         assert!(learner.steps.iter().all(|s| s.action == sent.to_array()));
         assert!(learner.steps.iter().all(|s| s.phase == "policy"));
         let labels: Vec<[f32; 7]> = learner.steps.iter().map(|s| s.label.unwrap()).collect();
