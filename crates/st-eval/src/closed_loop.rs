@@ -43,16 +43,37 @@ pub fn run_episode(
 ) -> Result<EpisodeRecord> {
     policy.reset();
     let mut failure: Option<PolicyError> = None;
-    let mut controller =
-        |obs: &Observation, s: &PrivilegedState| match policy.infer(&policy_observation(obs, s)) {
-            Ok(chunk) => Ok((chunk.actions.iter().map(env_action).collect(), "")),
-            Err(e) => {
-                let msg = e.to_string();
-                failure = Some(e);
-                Err(SimError::Invalid(msg))
-            }
-        };
+    let mut controller = |obs: &Observation, s: &PrivilegedState| {
+        let chunk = infer(policy, obs, s, &mut failure)?;
+        Ok((chunk.iter().map(env_action).collect(), ""))
+    };
     let result = run_closed_loop(env, task, episode_id, seed, &mut controller, on_step);
+    policy_failure_first(result, failure)
+}
+
+/// The policy's raw actions for the observation; a failure is kept in `failure` (the simulator's
+/// loop sees a [`SimError`] that stops it).
+fn infer(
+    policy: &mut dyn Policy,
+    obs: &Observation,
+    s: &PrivilegedState,
+    failure: &mut Option<PolicyError>,
+) -> st_sim::error::Result<Vec<[f32; 7]>> {
+    match policy.infer(&policy_observation(obs, s)) {
+        Ok(chunk) => Ok(chunk.actions),
+        Err(e) => {
+            let msg = e.to_string();
+            *failure = Some(e);
+            Err(SimError::Invalid(msg))
+        }
+    }
+}
+
+/// The episode, or the policy's error when the policy stopped it.
+fn policy_failure_first(
+    result: st_sim::error::Result<EpisodeRecord>,
+    failure: Option<PolicyError>,
+) -> Result<EpisodeRecord> {
     match (result, failure) {
         (_, Some(e)) => Err(EvalError::Policy(e)),
         (r, None) => Ok(r?),
@@ -89,25 +110,15 @@ pub fn run_dagger_episode(
         if coin.uniform() <= beta {
             return Ok((label, label, phase));
         }
-        match policy.infer(&policy_observation(obs, s)) {
-            Ok(chunk) => {
-                let first = chunk.actions.first().map(env_action).ok_or_else(|| {
-                    SimError::Invalid("the policy returned an empty action chunk".into())
-                })?;
-                Ok((first.to_array(), label, "policy"))
-            }
-            Err(e) => {
-                let msg = e.to_string();
-                failure = Some(e);
-                Err(SimError::Invalid(msg))
-            }
-        }
+        let chunk = infer(policy, obs, s, &mut failure)?;
+        let first = chunk
+            .first()
+            .map(env_action)
+            .ok_or_else(|| SimError::Invalid("the policy returned an empty action chunk".into()))?;
+        Ok((first.to_array(), label, "policy"))
     };
     let result = run_labelled(env, task, episode_id, seed, &mut controller, on_step);
-    match (result, failure) {
-        (_, Some(e)) => Err(EvalError::Policy(e)),
-        (r, None) => Ok(r?),
-    }
+    policy_failure_first(result, failure)
 }
 
 #[cfg(test)]

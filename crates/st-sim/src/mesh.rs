@@ -499,17 +499,17 @@ fn smooth_normals(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Vec<[f32; 3
             }
         }
     }
-    keys.iter()
-        .map(|&k| {
-            let n = acc[k];
-            let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-            if l > 0.0 {
-                [n[0] / l, n[1] / l, n[2] / l]
-            } else {
-                [0.0, 0.0, 1.0]
-            }
-        })
-        .collect()
+    keys.iter().map(|&k| unit_or_z(acc[k])).collect()
+}
+
+/// `n` scaled to unit length, or +z for a zero vector.
+fn unit_or_z(n: [f32; 3]) -> [f32; 3] {
+    let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    if l > 0.0 {
+        [n[0] / l, n[1] / l, n[2] / l]
+    } else {
+        [0.0, 0.0, 1.0]
+    }
 }
 
 /// Loads a visual mesh file (COLLADA, OBJ with MTL, STL) with its materials: base colour or
@@ -597,17 +597,7 @@ pub fn load_visual(path: &Path, fallback_color: [f32; 3]) -> Result<Vec<RenderMe
                 if normals.is_empty() || normals.iter().any(|n| !n.iter().all(|x| x.is_finite())) {
                     smooth_normals(&positions, &triangles)
                 } else {
-                    normals
-                        .iter()
-                        .map(|n| {
-                            let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-                            if l > 0.0 {
-                                [n[0] / l, n[1] / l, n[2] / l]
-                            } else {
-                                [0.0, 0.0, 1.0]
-                            }
-                        })
-                        .collect()
+                    normals.iter().map(|&n| unit_or_z(n)).collect()
                 };
             let mut color = desc.diffuse.unwrap_or(fallback_color);
             let mut texture = None;
