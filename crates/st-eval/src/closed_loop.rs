@@ -102,7 +102,7 @@ pub fn run_dagger_episode(
     }
     policy.reset();
     let expert = ReactiveExpert::new(task);
-    let mut coin = Gaussian::new(seed ^ (episode_id as u64).wrapping_mul(0xD1B5_4A32_D192_ED03));
+    let mut coin = Gaussian::for_episode(seed, episode_id, 0xD1B5_4A32_D192_ED03);
     let mut failure: Option<PolicyError> = None;
     let mut controller = |obs: &Observation, s: &PrivilegedState| {
         let (a, phase) = expert.act(s);

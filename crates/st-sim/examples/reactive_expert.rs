@@ -34,7 +34,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 continue;
             }
             let (mut sr, mut gcs, mut failed, mut first) = (0, 0, Vec::new(), 0);
-            for ep in 0..n.min(layouts.len()) {
+            for ep in 0..n.min(layouts.episode_count()) {
                 let rec = run_reactive_expert(&mut env, task, ep, 0, k, None)?;
                 sr += usize::from(rec.score.success);
                 first += rec
@@ -48,7 +48,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     failed.push((ep, phases.last().copied().unwrap_or("").to_string()));
                 }
             }
-            let m = n.min(layouts.len());
+            let m = n.min(layouts.episode_count());
             println!(
                 "{label:22} {:9} SR {sr:3}/{m} GCS {gcs:3}/{m} mean first success step {:5.1} failed {failed:?}",
                 task.alias(),

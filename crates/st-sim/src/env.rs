@@ -125,7 +125,8 @@ pub fn check_settled(
         let z = rest.translation.vector.z;
         if d.xy().norm() > SETTLE_LIMITS.0 || z < task.table_z() - SETTLE_LIMITS.1 {
             return Err(SimError::Invalid(format!(
-                "layout {layouts} episode {episode_id} of {}: the {name} did not settle on the                  table (dropped at {:?}, rests at {:?})",
+                "layout {layouts} episode {episode_id} of {}: the {name} did not settle on the \
+                 table (dropped at {:?}, rests at {:?})",
                 task.alias(),
                 drop.translation.vector.xy(),
                 rest.translation.vector
@@ -406,8 +407,8 @@ impl Env {
     /// SimplerEnv does), settles 0.5 s under PhysX's solver scheme ([`SETTLE_SOLVER`]), +1.5 s if
     /// the objects' speeds sum to more than 1 mm/s or 0.01 rad/s.
     /// The layout is fixed by the episode id within [`EnvConfig::layouts`] (an error when an
-    /// object does not settle on the table, [`check_settled`]); `seed` is recorded with the episode (the settle is
-    /// deterministic, so equal inputs give bit-identical results).
+    /// object does not settle on the table, [`check_settled`]); `seed` is recorded with the
+    /// episode (the settle is deterministic, so equal inputs give bit-identical results).
     pub fn reset(&mut self, task: Task, episode_id: usize, seed: u64) -> Result<Observation> {
         self.reset_traced(task, episode_id, seed, None)
     }

@@ -326,8 +326,6 @@ const YAW_TOL: f64 = 0.05;
 /// Translations are clipped to [`MAX_TRANS`] per axis, the yaw to [`MAX_ROT`].
 #[derive(Clone, Copy, Debug)]
 pub struct ReactiveExpert {
-    /// The task.
-    pub task: Task,
     /// The heights of the plan.
     pub params: Params,
 }
@@ -337,7 +335,6 @@ impl ReactiveExpert {
     #[must_use]
     pub fn new(task: Task) -> Self {
         Self {
-            task,
             params: Params::for_task(task),
         }
     }

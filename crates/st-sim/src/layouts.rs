@@ -49,17 +49,22 @@ impl LayoutSet {
 
     /// How many episodes the set has per task.
     #[must_use]
-    pub fn len(self) -> usize {
+    pub fn episode_count(self) -> usize {
         match self {
             Self::Canonical => EPISODES,
             Self::Random { .. } => MAX_RANDOM_EPISODES,
         }
     }
 
-    /// Whether the set has no episodes (never: both kinds have some).
-    #[must_use]
-    pub fn is_empty(self) -> bool {
-        false
+    /// Checks that `index` names an episode of the set (canonical: `0..24`).
+    pub fn check_episode(self, index: usize) -> Result<()> {
+        match self {
+            Self::Canonical if index >= EPISODES => Err(SimError::EpisodeOutOfRange(index)),
+            Self::Random { .. } if index >= MAX_RANDOM_EPISODES => Err(SimError::Invalid(format!(
+                "random layout index {index} is out of range: expected 0..{MAX_RANDOM_EPISODES}"
+            ))),
+            _ => Ok(()),
+        }
     }
 
     /// The layout of episode `index` of `task`.
@@ -251,11 +256,7 @@ pub fn check_random(task: Task, l: &Layout) -> Result<()> {
 /// Random layout `index` of `task` under `seed` (rejection-sampled: inside the regions, apart,
 /// not canonical).
 pub fn random_layout(task: Task, seed: u64, index: usize) -> Result<Layout> {
-    if index >= MAX_RANDOM_EPISODES {
-        return Err(SimError::Invalid(format!(
-            "random layout index {index} is out of range: expected 0..{MAX_RANDOM_EPISODES}"
-        )));
-    }
+    LayoutSet::Random { seed }.check_episode(index)?;
     let (rs, rt) = regions(task);
     let z = task.table_z() + DROP_HEIGHT;
     let mut rng = Stream::new(seed, task, index);

@@ -178,7 +178,7 @@ pub fn run_noisy_expert(
             "action noise must be a finite non-negative number of metres, got {sigma}"
         )));
     }
-    let mut noise = Gaussian::new(seed ^ (episode_id as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let mut noise = Gaussian::for_episode(seed, episode_id, 0x9E37_79B9_7F4A_7C15);
     let mut expert: Option<Expert> = None;
     let mut controller = |_: &Observation, s: &PrivilegedState| {
         let st = ExpertState::from_privileged(s);
@@ -208,7 +208,7 @@ pub fn run_reactive_expert(
     on_step: Option<OnStep<'_>>,
 ) -> Result<EpisodeRecord> {
     let expert = ReactiveExpert::new(task);
-    let mut noise = Gaussian::new(seed ^ (episode_id as u64).wrapping_mul(0xA24B_AED4_963E_E407));
+    let mut noise = Gaussian::for_episode(seed, episode_id, 0xA24B_AED4_963E_E407);
     let mut t = 0usize;
     let mut controller = |_: &Observation, s: &PrivilegedState| {
         t += 1;
@@ -285,6 +285,13 @@ impl Gaussian {
             state: seed,
             spare: None,
         }
+    }
+
+    /// The stream of episode `episode_id` under `seed`; `salt` keeps the streams of different
+    /// uses of one episode apart.
+    #[must_use]
+    pub fn for_episode(seed: u64, episode_id: usize, salt: u64) -> Self {
+        Self::new(seed ^ (episode_id as u64).wrapping_mul(salt))
     }
 
     /// A uniform sample in (0, 1].

@@ -164,7 +164,7 @@ pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
     let factory = source.factory(&stvla)?;
     let plan = EvalPlan {
         tasks: parse_tasks(&s.tasks)?,
-        episodes: parse_episodes(&s.episodes, s.env.layouts.len())?,
+        episodes: parse_episodes(&s.episodes, s.env.layouts)?,
         seed: s.seed,
         jobs: s.jobs.max(1),
         video_width: s.video_width,

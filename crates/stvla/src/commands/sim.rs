@@ -73,8 +73,8 @@ struct RecordArgs {
     /// (acts from the current state; with `--perturb-steps` it starts from perturbed states).
     #[arg(long, default_value = "plan")]
     expert: String,
-    /// Random actions before the reactive expert takes over (recorded with their own actions
-    /// as labels is never wanted: those steps are labelled with the reactive expert's action).
+    /// Random actions before the reactive expert takes over (`--expert reactive`); those steps
+    /// are stored with the reactive expert's action as their label, like every other.
     #[arg(long, default_value_t = 0)]
     perturb_steps: usize,
     /// DAgger data: roll out this learner (a checkpoint directory or `ws://HOST:PORT`) and label
@@ -175,19 +175,18 @@ fn env(cfg: &EnvConfig, width: usize, height: usize, render: bool) -> anyhow::Re
     })?)
 }
 
-fn task_of(c: &Common) -> anyhow::Result<Task> {
+fn task_of(c: &Common, layouts: LayoutSet) -> anyhow::Result<Task> {
     let t = Task::parse(&c.task)?;
+    layouts.check_episode(c.episode)?;
     Ok(t)
 }
 
 /// Runs `stvla sim`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let cfg = env_config("sim", args.assets.as_deref(), &args.layouts)?;
-    let check = |c: &Common| parse_episodes(&c.episode.to_string(), cfg.layouts.len());
     match args.command {
         Cmd::Render(a) => {
-            let task = task_of(&a.common)?;
-            check(&a.common)?;
+            let task = task_of(&a.common, cfg.layouts)?;
             let mut env = env(&cfg, a.width, a.height, true)?;
             let obs = env.reset(task, a.common.episode, a.common.seed)?;
             write_render(&env, &obs, &a.out)?;
@@ -198,8 +197,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Ok(())
         }
         Cmd::Replay(a) => {
-            let task = task_of(&a.common)?;
-            check(&a.common)?;
+            let task = task_of(&a.common, cfg.layouts)?;
             let actions = load_actions(&a.actions)?;
             let mut env = env(&cfg, 640, 480, false)?;
             let (initial, rec) = replay(&mut env, task, a.common.episode, a.common.seed, &actions)?;
@@ -214,16 +212,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
             Ok(())
         }
-        Cmd::Run(a) => {
-            check(&a.common)?;
-            run_episode(&cfg, &a)
-        }
+        Cmd::Run(a) => run_episode(&cfg, &a),
         Cmd::Record(a) => record(&cfg, &a),
     }
 }
 
-/// Parses `A..B` (end exclusive) or `a,b,c`, every id in `0..max` (24 on canonical layouts).
-pub(crate) fn parse_episodes(s: &str, max: usize) -> anyhow::Result<Vec<usize>> {
+/// Parses `A..B` (end exclusive) or `a,b,c`, every id an episode of `layouts` (`0..24` on
+/// canonical layouts).
+pub(crate) fn parse_episodes(s: &str, layouts: LayoutSet) -> anyhow::Result<Vec<usize>> {
     let ids: Vec<usize> = if let Some((a, b)) = s.split_once("..") {
         let a: usize = a
             .trim()
@@ -246,11 +242,8 @@ pub(crate) fn parse_episodes(s: &str, max: usize) -> anyhow::Result<Vec<usize>> 
     if ids.is_empty() {
         anyhow::bail!("--episodes {s:?} selects no episode");
     }
-    if let Some(&bad) = ids.iter().find(|&&i| i >= max) {
-        if max == st_sim::tasks::EPISODES {
-            return Err(st_sim::SimError::EpisodeOutOfRange(bad).into());
-        }
-        anyhow::bail!("--episodes {s:?}: episode id {bad} is out of range: expected 0..{max}");
+    for &id in &ids {
+        layouts.check_episode(id)?;
     }
     Ok(ids)
 }
@@ -265,7 +258,7 @@ pub(crate) fn parse_tasks(s: &str) -> anyhow::Result<Vec<Task>> {
 fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
     use st_core::episode::{Episode, EpisodeMeta, Metric, Step};
     let tasks = parse_tasks(&a.tasks)?;
-    let ids = parse_episodes(&a.episodes, cfg.layouts.len())?;
+    let ids = parse_episodes(&a.episodes, cfg.layouts)?;
     let reactive = match a.expert.as_str() {
         "plan" => a.policy.is_some(),
         "reactive" => true,
@@ -411,7 +404,7 @@ fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
 }
 
 fn run_episode(cfg: &EnvConfig, a: &RunArgs) -> anyhow::Result<()> {
-    let task = task_of(&a.common)?;
+    let task = task_of(&a.common, cfg.layouts)?;
     let source = PolicySource::parse(&a.policy)?;
     let mut policy = source.factory(&a.stvla)?()?;
     let want_gif = a.gif_width > 0;
