@@ -7,14 +7,23 @@
 
 use std::path::PathBuf;
 
-/// The `shared/` folder: `$STVLA_SHARED`, or `../shared` beside the repository root.
+/// The `shared/` folder: `$STVLA_SHARED`; else `../shared` beside the repository the binary was
+/// built from, when it exists; else `../shared` beside the working directory (a binary built in
+/// another checkout, or copied, run from a repository root), when it exists; else the first.
 #[must_use]
 pub fn shared_root() -> PathBuf {
     if let Some(p) = std::env::var_os("STVLA_SHARED") {
         return PathBuf::from(p);
     }
     // This crate sits at <repo>/crates/st-core.
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
+    let built = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
+    if built.is_dir() {
+        return built;
+    }
+    match std::env::current_dir() {
+        Ok(cwd) if cwd.join("../shared").is_dir() => cwd.join("../shared"),
+        _ => built,
+    }
 }
 
 /// `shared/data/<rel>` when it exists. When it does not: panics if `STVLA_REQUIRE_SHARED=1`,

@@ -9,6 +9,7 @@
 //! - [`stats`]: normalisation statistics in SpatialVLA's `statistics` JSON shape.
 //! - [`store`]: the episode store the simulator records into and training reads from.
 //! - [`samples`]: training samples with Spatial Traces computed by `st-traces`, cached on disk.
+//! - [`privileged`]: object positions recorded for training-only auxiliary targets.
 //!
 //! ```
 //! use st_data::store::sample_indices;
@@ -18,6 +19,7 @@
 pub mod dataset;
 pub mod error;
 pub mod example;
+pub mod privileged;
 pub mod rlds;
 pub mod samples;
 pub mod stats;

@@ -178,6 +178,9 @@ pub struct TrainingSample {
     pub actions: Vec<[f32; 7]>,
     /// `true` where `actions[k]` is padding.
     pub action_pad: Vec<bool>,
+    /// The privileged auxiliary target of the frame ([`crate::privileged::object_offsets`]),
+    /// when the episode records object positions.
+    pub aux: Option<[f32; crate::privileged::AUX_DIM]>,
 }
 
 /// Yields the samples of a store's episodes, episode by episode.
@@ -310,6 +313,7 @@ impl<'a> SampleIter<'a> {
                 traced_rgb,
                 actions,
                 action_pad,
+                aux: crate::privileged::object_offsets(&ep.steps[frame]),
             });
         }
         Ok(samples)

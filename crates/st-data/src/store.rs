@@ -391,6 +391,21 @@ impl EpisodeStore {
         Ok(ep)
     }
 
+    /// The metadata of episode `index` from its `episode.json` alone (no frames read).
+    pub fn read_meta(&self, index: usize) -> Result<EpisodeMeta> {
+        let path = self.episode_dir(index)?.join("episode.json");
+        let json: EpisodeJson = read_json(&path)?;
+        Ok(json.meta)
+    }
+
+    /// The actions and states of episode `index` from its `episode.json` alone (no frames read),
+    /// for what needs only the targets (statistics, grid fitting).
+    pub fn read_actions_states(&self, index: usize) -> Result<(Vec<[f32; 7]>, Vec<[f32; 7]>)> {
+        let path = self.episode_dir(index)?.join("episode.json");
+        let json: EpisodeJson = read_json(&path)?;
+        Ok(json.steps.iter().map(|s| (s.action, s.state)).unzip())
+    }
+
     /// `n` distinct episode indices chosen by `seed` (sorted ascending); the same seed gives the
     /// same choice. Fails when `n` exceeds the number of episodes.
     pub fn sample(&self, n: usize, seed: u64) -> Result<Vec<usize>> {
@@ -467,6 +482,10 @@ mod tests {
         assert!(store.entries()[0].has_depth);
         assert_eq!(store.read_episode(0).unwrap(), a);
         assert_eq!(store.read_episode(1).unwrap(), b);
+        let (acts, states) = store.read_actions_states(0).unwrap();
+        assert_eq!(acts, a.actions());
+        assert_eq!(states, a.states());
+        assert_eq!(store.read_meta(1).unwrap(), b.meta);
         let e = store.read_episode(2).unwrap_err().to_string();
         assert!(e.contains("no episode 2"), "{e}");
         assert!(EpisodeStore::create(dir.path()).is_err());

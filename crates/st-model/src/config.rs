@@ -474,6 +474,16 @@ impl SpatialVlaConfig {
         }
     }
 
+    /// A preset by name ([`Self::preset`]), or the architecture of a `config.json` file when
+    /// `name` ends in `.json` (any architecture of this crate's shape, e.g. for a preset study).
+    pub fn preset_or_file(name: &str) -> Result<Self> {
+        if name.ends_with(".json") {
+            Self::from_file(Path::new(name))
+        } else {
+            Self::preset(name)
+        }
+    }
+
     /// The ZoeDepth configuration when the model carries ZoeDepth (`use_vision_zoe`).
     #[must_use]
     pub fn zoe_config(&self) -> Option<ZoeDepthConfig> {

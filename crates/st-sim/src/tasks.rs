@@ -144,6 +144,15 @@ impl Task {
         iso_from(p, [0.0, 0.0, 0.0, 1.0])
     }
 
+    /// A world point in the robot base frame.
+    #[must_use]
+    pub fn world_to_base(self, p: [f64; 3]) -> [f64; 3] {
+        let q = self
+            .base_pose()
+            .inverse_transform_point(&nalgebra::Point3::new(p[0], p[1], p[2]));
+        [q.x, q.y, q.z]
+    }
+
     /// Initial joint positions.
     #[must_use]
     pub fn init_qpos(self) -> [f64; 8] {

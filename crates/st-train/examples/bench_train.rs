@@ -109,6 +109,7 @@ fn time(dir: &Path, mode: &str, steps: usize) {
             prompt_len: plen,
             action_ids: Vec::new(),
             actions: Vec::new(),
+            aux: None,
         })
         .collect();
     let k = Tensor::eye(3, DType::F32, &Device::Cpu)

@@ -219,6 +219,13 @@ pub struct TrainConfig {
     /// What the action targets are.
     #[serde(default)]
     pub targets: TargetKind,
+    /// Weight of the training-only auxiliary loss: the squared error of a linear head that
+    /// predicts the source and target objects' offsets from the TCP (decimetres, recorded by
+    /// the simulator) from the hidden state of the last prompt position, the one the first
+    /// action id is predicted from. 0 turns it off; it needs episodes recorded with the object
+    /// positions (`st_data::privileged`). Not part of the exported model.
+    #[serde(default)]
+    pub aux_weight: f64,
 }
 
 /// CoTracker3 as the trace model of a run.
@@ -266,6 +273,7 @@ impl Default for TrainConfig {
             fit_grids: false,
             base_stats: false,
             targets: TargetKind::StateDeltas,
+            aux_weight: 0.0,
         }
     }
 }
@@ -335,6 +343,12 @@ impl TrainConfig {
         }
         if self.mode == TrainMode::Lora {
             self.lora_config().validate()?;
+        }
+        if !(self.aux_weight.is_finite() && self.aux_weight >= 0.0) {
+            return bad(format!(
+                "aux_weight must be a number >= 0, got {}",
+                self.aux_weight
+            ));
         }
         if self.cotracker.is_some() && self.traces == Traces::None {
             return bad("a CoTracker3 tracker needs traces a, b or c (traces is none)".into());
@@ -413,6 +427,13 @@ mod tests {
             ..TrainConfig::default()
         };
         assert!(c.validate().unwrap_err().to_string().contains("base"));
+        for w in [f64::NAN, -0.5] {
+            let c = TrainConfig {
+                aux_weight: w,
+                ..TrainConfig::default()
+            };
+            assert!(c.validate().unwrap_err().to_string().contains("aux_weight"));
+        }
         assert!("d".parse::<Traces>().is_err());
         assert_eq!("C".parse::<Traces>().unwrap(), Traces::C);
     }

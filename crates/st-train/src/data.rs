@@ -36,7 +36,9 @@ pub struct Example {
     pub episode: usize,
     /// Step of the frame.
     pub step: usize,
-    /// Pixels [N, 3, S, S] in [0, 1]: the frame, and for TraceVLA-style examples the traced frame.
+    /// Pixels [N, 3, S, S]: the frame, and for TraceVLA-style examples the traced frame; as u8
+    /// (0..=255, the area-resized values rounded: a quarter of the memory of a whole store's
+    /// examples) or f32 in [0, 1]. The loss turns u8 into `v / 255`.
     pub pixel_values: Tensor,
     /// (Traced) depth [N, S, S] in metres, one per image.
     pub depth: Tensor,
@@ -48,6 +50,8 @@ pub struct Example {
     pub action_ids: Vec<u32>,
     /// The normalised target actions of the chunk (4 x 7).
     pub actions: Vec<[f64; 7]>,
+    /// The privileged auxiliary target (object offsets from the TCP, decimetres), when recorded.
+    pub aux: Option<[f32; st_data::privileged::AUX_DIM]>,
 }
 
 /// How instructions become ids.
@@ -229,6 +233,7 @@ fn raw_samples(
                 traced_rgb: None,
                 actions,
                 action_pad,
+                aux: st_data::privileged::object_offsets(step),
             });
         }
     }
@@ -259,6 +264,15 @@ pub fn action_stats(stats: &DatasetStats) -> ActionStats {
         q99: stats.action.q99.clone(),
         mask: Some(stats.action.mask.clone()),
     }
+}
+
+/// The model's pixels of `img` at `s` x `s` as u8: the area-resized values times 255, rounded.
+fn pixels_u8(img: &st_core::Rgb8Image, s: usize, dev: &Device) -> Result<Tensor> {
+    let p = st_model::preprocess::rgb_to_pixels(img, s, dev)?;
+    Ok(p.affine(255.0, 0.0)?
+        .round()?
+        .clamp(0f32, 255f32)?
+        .to_dtype(candle_core::DType::U8)?)
 }
 
 fn to_examples(
@@ -306,10 +320,10 @@ fn to_examples(
         }
         input_ids.extend(&action_ids);
         input_ids.push(model.eos_token_id);
-        let mut pixel_values = st_model::preprocess::rgb_to_pixels(&smp.rgb, s, &dev)?;
+        let mut pixel_values = pixels_u8(&smp.rgb, s, &dev)?;
         let mut depth = st_model::preprocess::depth_to_tensor(&smp.traced_depth, s, &dev)?;
         if let Some(traced) = &smp.traced_rgb {
-            let t = st_model::preprocess::rgb_to_pixels(traced, s, &dev)?;
+            let t = pixels_u8(traced, s, &dev)?;
             pixel_values = Tensor::cat(&[&pixel_values, &t], 0)?;
             depth = Tensor::cat(&[&depth, &depth], 0)?;
         }
@@ -322,6 +336,7 @@ fn to_examples(
             prompt_len,
             action_ids,
             actions,
+            aux: smp.aux,
         });
     }
     Ok(out)
@@ -359,6 +374,10 @@ pub fn store_dir(cfg: &TrainConfig, run: &Path) -> Result<PathBuf> {
 /// Loads the episode store at `store` (see [`store_dir`]), splits it, computes the training
 /// statistics (or takes `base_stats`) and builds the examples for `model` with `processor`'s
 /// grids and intrinsics, the depth and tracks from `sources`.
+///
+/// The statistics and grids come from the episodes' targets alone (`episode.json`); the frames
+/// are then read episode by episode straight into examples, so memory holds the model-sized
+/// examples, never the recorded frames of the whole store.
 pub fn load_dataset(
     cfg: &TrainConfig,
     store: &Path,
@@ -371,9 +390,13 @@ pub fn load_dataset(
     let store = EpisodeStore::open(store)?;
     let (train_episodes, val_episodes) =
         split_episodes(store.len(), cfg.episodes, cfg.val_episodes, cfg.seed)?;
-    let train_s = samples_of(&store, &train_episodes, cfg, sources)?;
-    let val_s = samples_of(&store, &val_episodes, cfg, sources)?;
-    if train_s.is_empty() {
+    let tcfg = cfg.targets.config();
+    let mut first_actions = Vec::with_capacity(train_episodes.len());
+    for &e in &train_episodes {
+        let (actions, states) = store.read_actions_states(e)?;
+        first_actions.push(build_targets(&actions, &states, &tcfg)?.actions);
+    }
+    if first_actions.iter().all(Vec::is_empty) {
         return Err(TrainError::Data(format!(
             "{}: the training episodes {train_episodes:?} give no samples (too short?)",
             store.root().display()
@@ -383,22 +406,17 @@ pub fn load_dataset(
         Some(s) => s,
         None => {
             let mut acc = StatsAccumulator::new();
-            for &e in &train_episodes {
-                let targets: Vec<[f32; 7]> = train_s
-                    .iter()
-                    .filter(|s| s.episode == e)
-                    .filter_map(|s| s.actions.first().copied())
-                    .collect();
-                acc.add_episode(&targets);
+            for targets in &first_actions {
+                acc.add_episode(targets);
             }
             acc.finish(None)?
         }
     };
     let astats = action_stats(&stats);
     let bin_policy = if cfg.fit_grids {
-        let targets: Vec<[f64; 7]> = train_s
+        let targets: Vec<[f64; 7]> = first_actions
             .iter()
-            .filter_map(|s| s.actions.first())
+            .flatten()
             .map(|a| normalize(&a.map(f64::from), &astats))
             .collect();
         fit_bin_policy(&targets, &processor.bin_policy).ok_or_else(|| {
@@ -408,10 +426,28 @@ pub fn load_dataset(
         processor.bin_policy.clone()
     };
     let tok = ActionTokenizer::new(&bin_policy, model.action_token_begin_idx);
+    let examples = |episodes: &[usize]| -> Result<Vec<Example>> {
+        let mut out = Vec::new();
+        for &e in episodes {
+            let samples = samples_of(&store, &[e], cfg, sources)?;
+            if cfg.aux_weight > 0.0 && samples.iter().any(|s| s.aux.is_none()) {
+                return Err(TrainError::Data(format!(
+                    "{}: episode {e} does not record the objects' positions (step metrics {} \
+                     and {}), which --aux-weight needs; record the store again with this \
+                     version's `stvla sim record`, or train with --aux-weight 0",
+                    store.episode_dir(e)?.display(),
+                    st_data::privileged::SOURCE_KEYS.join(", "),
+                    st_data::privileged::TARGET_KEYS.join(", ")
+                )));
+            }
+            out.extend(to_examples(samples, model, &tok, &astats, text)?);
+        }
+        Ok(out)
+    };
     let s = model.vision_config.image_size;
     Ok(Dataset {
-        train: to_examples(train_s, model, &tok, &astats, text)?,
-        val: to_examples(val_s, model, &tok, &astats, text)?,
+        train: examples(&train_episodes)?,
+        val: examples(&val_episodes)?,
         train_episodes,
         val_episodes,
         stats,

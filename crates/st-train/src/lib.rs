@@ -8,6 +8,7 @@
 //!   and the training statistics.
 //! - [`model`]: the model with its trainable variables (full or LoRA).
 //! - [`loss`]: cross-entropy on the action suffix, or MSE on the expected action.
+//! - [`aux`]: the training-only auxiliary head on privileged object positions.
 //! - [`optim`]: AdamW with savable state and gradient-norm clipping.
 //! - [`trainer`]: the loop, the run directory, checkpoints, resume, validation.
 //! - [`export`]: a trained run as an HF-layout checkpoint directory (adapters merged).
@@ -20,6 +21,7 @@
 //! assert_eq!(st_train::trainer::epoch_order(5, 0, 1), st_train::trainer::epoch_order(5, 0, 1));
 //! ```
 
+pub mod aux;
 pub mod config;
 pub mod data;
 pub mod error;

@@ -13,6 +13,7 @@ use st_model::models::gemma2::MaskKind;
 use st_model::processor::BinPolicy;
 use st_model::SpatialVla;
 
+use crate::aux::AuxHead;
 use crate::config::LossKind;
 use crate::data::Example;
 use crate::error::{Result, TrainError};
@@ -89,6 +90,16 @@ pub fn batch_suffix_logits(
     exs: &[&Example],
     intrinsics: &Tensor,
 ) -> Result<Tensor> {
+    Ok(batch_forward(model, exs, intrinsics)?.0)
+}
+
+/// [`batch_suffix_logits`] and the hidden state [B, D] of the last prompt position (the one
+/// the first action id is predicted from).
+pub fn batch_forward(
+    model: &SpatialVla,
+    exs: &[&Example],
+    intrinsics: &Tensor,
+) -> Result<(Tensor, Tensor)> {
     let Some(first) = exs.first() else {
         return Err(TrainError::Data("empty batch".into()));
     };
@@ -126,6 +137,11 @@ pub fn batch_suffix_logits(
         Ok(Tensor::cat(&v, 0)?)
     };
     let pixels = cat(&|e| &e.pixel_values)?;
+    let pixels = if pixels.dtype() == DType::U8 {
+        pixels.to_dtype(DType::F32)?.affine(1.0 / 255.0, 0.0)?
+    } else {
+        pixels
+    };
     let depth = cat(&|e| &e.depth)?;
     // One intrinsics matrix per image (TraceVLA-style examples carry two).
     let n_images = pixels.dim(0)?;
@@ -147,7 +163,8 @@ pub fn batch_suffix_logits(
     )?;
     let n = t - plen;
     let h = hidden.narrow(1, plen - 1, n)?;
-    Ok(lm.logits(&h)?.to_dtype(DType::F32)?)
+    let last = h.narrow(1, 0, 1)?.squeeze(1)?;
+    Ok((lm.logits(&h)?.to_dtype(DType::F32)?, last))
 }
 
 /// Mean cross-entropy of `logits` [N, V] against `targets` (N ids), log-softmax from basic ops.
@@ -194,23 +211,34 @@ pub fn example_loss(
     kind: LossKind,
     tables: &SlotTables,
 ) -> Result<ExampleOutput> {
-    let (loss, mut predicted) = batch_loss(model, &[ex], intrinsics, kind, tables)?;
+    let (loss, mut predicted) = batch_loss(model, &[ex], intrinsics, kind, tables, None)?;
     Ok(ExampleOutput {
-        loss,
+        loss: loss.total,
         predicted: predicted.pop().unwrap_or_default(),
     })
 }
 
+/// The loss of a batch.
+#[derive(Debug)]
+pub struct BatchLoss {
+    /// What is minimised: the action loss plus the weighted auxiliary loss (with its graph).
+    pub total: Tensor,
+    /// The auxiliary head's squared error, unweighted, when it ran.
+    pub aux: Option<f64>,
+}
+
 /// Forward pass of a batch of examples sharing their length and prompt length: the mean loss
-/// over the batch and each example's predicted action ids.
+/// over the batch (with `aux`, the auxiliary head and its weight, its loss added) and each
+/// example's predicted action ids.
 pub fn batch_loss(
     model: &SpatialVla,
     exs: &[&Example],
     intrinsics: &Tensor,
     kind: LossKind,
     tables: &SlotTables,
-) -> Result<(Tensor, Vec<Vec<u32>>)> {
-    let logits = batch_suffix_logits(model, exs, intrinsics)?;
+    aux: Option<(&AuxHead, f64)>,
+) -> Result<(BatchLoss, Vec<Vec<u32>>)> {
+    let (logits, last) = batch_forward(model, exs, intrinsics)?;
     let (b, n, v) = logits.dims3()?;
     let mut predicted = Vec::with_capacity(b);
     for (i, ex) in exs.iter().enumerate() {
@@ -247,7 +275,35 @@ pub fn batch_loss(
             }
         }
     };
-    Ok((loss, predicted))
+    let Some((head, weight)) = aux else {
+        return Ok((
+            BatchLoss {
+                total: loss,
+                aux: None,
+            },
+            predicted,
+        ));
+    };
+    let targets = exs
+        .iter()
+        .map(|e| {
+            e.aux.ok_or_else(|| {
+                TrainError::Data(format!(
+                    "example (episode {}, step {}) has no auxiliary target",
+                    e.episode, e.step
+                ))
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let aux_loss = head.loss(&last, &targets)?;
+    let value = f64::from(aux_loss.to_scalar::<f32>()?);
+    Ok((
+        BatchLoss {
+            total: (loss + (aux_loss * weight)?)?,
+            aux: Some(value),
+        },
+        predicted,
+    ))
 }
 
 /// How good one prediction is.

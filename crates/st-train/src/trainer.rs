@@ -6,11 +6,12 @@
 //!   data.json              training/validation episodes, sample counts, training statistics
 //!   base/                  the random base checkpoint (preset runs only)
 //!   metrics.jsonl          one object per logged step: step, epoch, loss, lr, samples_per_s, grad_norm
+//!                          (and aux_loss with the auxiliary head)
 //!   val_metrics.jsonl      one object per validation (step 0: untrained, then every epoch):
 //!                          step, epoch, loss, token_accuracy, first_action_accuracy, action_l1
 //!   loss.png               the loss curve
 //!   checkpoints/step-NNNNNNNN/   trainable tensors (model.safetensors, or the adapter files),
-//!                                optimizer.safetensors, state.json
+//!                                optimizer.safetensors, state.json (and aux_head.safetensors)
 //!   checkpoints/latest     name of the newest complete checkpoint
 //!   final/                 the trained tensors (adapter files or model.safetensors)
 //! ```
@@ -33,6 +34,7 @@ use st_model::lora::{ADAPTER_CONFIG, ADAPTER_WEIGHTS};
 use st_model::processor::ProcessorConfig;
 use st_model::Checkpoint;
 
+use crate::aux::AuxHead;
 use crate::config::{TrainConfig, TrainMode};
 use crate::data::{load_dataset, store_dir, Dataset, SampleSources, TextEncoder};
 use crate::error::{Result, TrainError};
@@ -55,6 +57,9 @@ pub struct StepMetrics {
     pub samples_per_s: f64,
     /// Global gradient norm before clipping.
     pub grad_norm: f64,
+    /// Mean squared error of the auxiliary head (unweighted; `loss` includes it weighted).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub aux_loss: Option<f64>,
 }
 
 /// One validation (a line of `val_metrics.jsonl`).
@@ -148,6 +153,10 @@ pub struct Trainer {
     pub base_dir: PathBuf,
     /// The base's processor config (grids, intrinsics).
     pub processor: ProcessorConfig,
+    /// The auxiliary head (`aux_weight > 0`).
+    aux: Option<AuxHead>,
+    /// Every trainable variable: the model's and the auxiliary head's.
+    vars: BTreeMap<String, candle_core::Var>,
 }
 
 fn io_err(p: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
@@ -250,7 +259,7 @@ pub fn base_dir(cfg: &TrainConfig, run: &Path) -> Result<PathBuf> {
     let preset = cfg.preset.as_deref().unwrap_or("tiny");
     let dir = run.join("base");
     if !dir.join("model.safetensors").exists() {
-        let mcfg = st_model::SpatialVlaConfig::preset(preset)?;
+        let mcfg = st_model::SpatialVlaConfig::preset_or_file(preset)?;
         st_model::init::write_random_checkpoint(&dir, &mcfg, cfg.init_seed, None)?;
     }
     Ok(dir)
@@ -356,8 +365,17 @@ impl Trainer {
         }
         let lora = (cfg.mode == TrainMode::Lora).then(|| cfg.lora_config());
         let model = TrainModel::from_checkpoint(&ckpt, cfg.mode, lora)?;
+        let aux = if cfg.aux_weight > 0.0 {
+            Some(AuxHead::new(ckpt.config.text_config.hidden_size, cfg.seed)?)
+        } else {
+            None
+        };
+        let mut vars = model.vars.clone();
+        if let Some(a) = &aux {
+            vars.extend(a.vars.clone());
+        }
         let opt = AdamW::new(
-            &model.vars,
+            &vars,
             AdamWParams {
                 beta1: cfg.beta1,
                 beta2: cfg.beta2,
@@ -378,6 +396,8 @@ impl Trainer {
             val_history: Vec::new(),
             base_dir: base,
             processor,
+            aux,
+            vars,
         })
     }
 
@@ -475,8 +495,19 @@ impl Trainer {
     /// micro-batches of `batch_size`; within a micro-batch, samples of equal length (and prompt
     /// length) go through the model as one batch.
     pub fn loss_and_grads(&self, samples: &[usize]) -> Result<(f64, BTreeMap<String, Tensor>)> {
+        Ok(self.losses_and_grads(samples)?.0)
+    }
+
+    /// [`Self::loss_and_grads`] and the mean auxiliary loss (when the head is on).
+    #[allow(clippy::type_complexity)]
+    fn losses_and_grads(
+        &self,
+        samples: &[usize],
+    ) -> Result<((f64, BTreeMap<String, Tensor>), Option<f64>)> {
         let mut acc: BTreeMap<String, Tensor> = BTreeMap::new();
         let mut total = 0f64;
+        let mut aux_total = 0f64;
+        let aux = self.aux.as_ref().map(|a| (a, self.cfg.aux_weight));
         let n = samples.len() as f64;
         for micro in samples.chunks(self.cfg.batch_size.max(1)) {
             let mut groups: BTreeMap<(usize, usize), Vec<&crate::data::Example>> = BTreeMap::new();
@@ -496,11 +527,13 @@ impl Trainer {
                     &self.data.intrinsics,
                     self.cfg.loss,
                     &self.tables,
+                    aux,
                 )?;
                 let g = exs.len() as f64;
-                total += f64::from(loss.to_scalar::<f32>()?) * g;
-                let grads = (loss * (g / n))?.backward()?;
-                for (k, var) in &self.model.vars {
+                total += f64::from(loss.total.to_scalar::<f32>()?) * g;
+                aux_total += loss.aux.unwrap_or(0.0) * g;
+                let grads = (loss.total * (g / n))?.backward()?;
+                for (k, var) in &self.vars {
                     let gr = match grads.get(var.as_tensor()) {
                         Some(gr) => gr.clone(),
                         None => var.zeros_like()?,
@@ -513,7 +546,7 @@ impl Trainer {
                 }
             }
         }
-        Ok((total / n, acc))
+        Ok(((total / n, acc), aux.map(|_| aux_total / n)))
     }
 
     /// Evaluates `examples` (no updates): mean loss, token accuracy, action error.
@@ -583,7 +616,7 @@ impl Trainer {
             let t0 = Instant::now();
             let samples = self.step_samples(self.step);
             self.model.set_training(true);
-            let (loss, mut grads) = self.loss_and_grads(&samples)?;
+            let ((loss, mut grads), aux_loss) = self.losses_and_grads(&samples)?;
             if !loss.is_finite() {
                 return Err(TrainError::Diverged {
                     step: self.step + 1,
@@ -592,7 +625,7 @@ impl Trainer {
             }
             let grad_norm = clip_grad_norm(&mut grads, self.cfg.max_grad_norm)?;
             let lr = self.cfg.lr_at(self.step, total);
-            self.opt.step(&self.model.vars, &grads, lr)?;
+            self.opt.step(&self.vars, &grads, lr)?;
             let epoch = self.step / spe;
             self.step += 1;
             let dt = t0.elapsed().as_secs_f64().max(1e-9);
@@ -603,6 +636,7 @@ impl Trainer {
                 lr,
                 samples_per_s: samples.len() as f64 / dt,
                 grad_norm,
+                aux_loss,
             };
             if self.step.is_multiple_of(self.cfg.log_every) || self.step == total {
                 append_jsonl(&metrics_path, &m)?;
@@ -659,12 +693,16 @@ impl Trainer {
         crate::plot::write_loss_png(&self.run.join("loss.png"), &train, &val)
     }
 
-    /// Writes the trainable tensors into `dir`: the adapter files (LoRA) or `model.safetensors`.
+    /// Writes the trainable tensors into `dir`: the adapter files (LoRA) or `model.safetensors`,
+    /// and the auxiliary head's `aux_head.safetensors` when it is on.
     pub fn write_trainable(&self, dir: &Path) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(io_err(dir))?;
         match &self.model.adapters {
             Some(a) => a.save(dir)?,
             None => write_tensors(&dir.join("model.safetensors"), &self.model.snapshot()?)?,
+        }
+        if let Some(a) = &self.aux {
+            a.save(dir)?;
         }
         Ok(())
     }
@@ -710,6 +748,9 @@ impl Trainer {
         };
         let vals: BTreeMap<String, Tensor> = read_tensors(&file, &dev)?.into_iter().collect();
         self.model.restore(&vals, dir)?;
+        if let Some(a) = &self.aux {
+            a.load(dir)?;
+        }
         let opt: BTreeMap<String, Tensor> = read_tensors(&dir.join("optimizer.safetensors"), &dev)?
             .into_iter()
             .collect();

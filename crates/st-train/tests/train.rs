@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{same_bits, synthetic_store, tiny_config};
+use common::{same_bits, synthetic_store, synthetic_store_with_positions, tiny_config};
 use st_train::config::{LossKind, Schedule, Traces, TrainMode};
 use st_train::{RunOptions, Trainer};
 
@@ -482,4 +482,78 @@ fn recorded_actions_can_be_the_targets() {
         deltas.data.stats.action.q99, acts.data.stats.action.q99,
         "state deltas are other targets"
     );
+}
+
+#[test]
+fn the_auxiliary_head_learns_resumes_and_stays_out_of_the_export() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("store");
+    synthetic_store_with_positions(&data, 3, 8);
+    let cfg = st_train::TrainConfig {
+        epochs: 6,
+        aux_weight: 1.0,
+        batch_size: 2,
+        checkpoint_every: 5,
+        ..tiny_config(&data)
+    };
+    let mut a = Trainer::create(cfg.clone(), &dir.path().join("a")).unwrap();
+    let sa = a.train(RunOptions::default()).unwrap();
+    let aux: Vec<f64> = sa.history.iter().map(|m| m.aux_loss.unwrap()).collect();
+    let (first, last) = (aux[0], aux[aux.len() - 1]);
+    assert!(first.is_finite() && last.is_finite(), "{aux:?}");
+    assert!(
+        last < 0.5 * first,
+        "the auxiliary loss did not fall: {aux:?}"
+    );
+    assert!(dir.path().join("a/final/aux_head.safetensors").exists());
+    // Stopped and resumed: the same losses (the head's weights and moments come back).
+    let run_b = dir.path().join("b");
+    let mut b = Trainer::create(cfg.clone(), &run_b).unwrap();
+    b.train(RunOptions {
+        progress: false,
+        stop_after: Some(7),
+    })
+    .unwrap();
+    drop(b);
+    let mut b = Trainer::resume(&run_b).unwrap();
+    let sb = b.train(RunOptions::default()).unwrap();
+    same_losses(
+        &sa.history,
+        &sb.history,
+        7,
+        "resumed run with the auxiliary head",
+    );
+    let bits = |h: &[st_train::trainer::StepMetrics]| -> Vec<u64> {
+        h.iter().map(|m| m.aux_loss.unwrap().to_bits()).collect()
+    };
+    assert_eq!(bits(&sa.history)[7..], bits(&sb.history)[7..]);
+    // The export is a plain model: the head is left out, the checkpoint loads.
+    let out = dir.path().join("ck");
+    st_train::export::export(&run_b, &out).unwrap();
+    let ck = st_model::Checkpoint::open(&out).unwrap();
+    assert!(ck.store.entries.keys().all(|k| !k.starts_with("aux_head")));
+    ck.load_model(&st_model::LoadOptions::default()).unwrap();
+    // Without the auxiliary weight the head is absent, so the loss is the action loss alone.
+    let mut c = Trainer::create(
+        st_train::TrainConfig {
+            aux_weight: 0.0,
+            ..cfg.clone()
+        },
+        &dir.path().join("c"),
+    )
+    .unwrap();
+    let sc = c.train(RunOptions::default()).unwrap();
+    assert!(sc.history.iter().all(|m| m.aux_loss.is_none()));
+    assert_ne!(sc.history[0].loss.to_bits(), sa.history[0].loss.to_bits());
+    // A store without recorded positions is refused before training, naming the episode.
+    let plain = dir.path().join("plain");
+    synthetic_store(&plain, 2, 6);
+    let e = Trainer::create(
+        st_train::TrainConfig { data: plain, ..cfg },
+        &dir.path().join("d"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("episode 0") && e.contains("--aux-weight"), "{e}");
+    assert!(!dir.path().join("d/config.json").exists());
 }

@@ -12,6 +12,16 @@ use st_train::config::{Traces, TrainConfig, TrainMode};
 
 /// Writes `episodes` episodes of `steps` steps (64 x 48 frames with depth) into `dir`.
 pub fn synthetic_store(dir: &Path, episodes: usize, steps: usize) {
+    write_synthetic_store(dir, episodes, steps, false);
+}
+
+/// [`synthetic_store`] whose steps also record the objects' positions (the auxiliary targets):
+/// the block's, which the frames show, as the source, and a fixed target.
+pub fn synthetic_store_with_positions(dir: &Path, episodes: usize, steps: usize) {
+    write_synthetic_store(dir, episodes, steps, true);
+}
+
+fn write_synthetic_store(dir: &Path, episodes: usize, steps: usize, positions: bool) {
     let mut store = EpisodeStore::create(dir).unwrap();
     let (w, h) = (64usize, 48usize);
     for e in 0..episodes {
@@ -54,6 +64,14 @@ pub fn synthetic_store(dir: &Path, episodes: usize, steps: usize) {
             }
             let mut step = Step::new(rgb, Action::from_array(state), state);
             step.depth = Some(DepthMap::from_raw(w, h, depth).unwrap());
+            if positions {
+                let block = [(bx as f64 - 32.0) / 400.0, (by as f64 - 24.0) / 300.0, 0.0];
+                st_data::privileged::record_object_positions(
+                    &mut step.metrics,
+                    block,
+                    [0.3, -0.1, 0.02],
+                );
+            }
             ep.push(step);
         }
         store.write_episode(&ep).unwrap();

@@ -1,5 +1,6 @@
 //! One module a subcommand: each parses its arguments into a plain struct, builds the objects and runs.
 
+pub mod dagger;
 pub mod data;
 pub mod demo;
 pub mod depth;

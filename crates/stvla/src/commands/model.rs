@@ -29,8 +29,9 @@ enum Command {
     },
     /// Write a random checkpoint in the HF layout.
     Init {
-        /// Preset: tiny, small, tiny-zoe (with a tiny ZoeDepth), spatialvla_4b, or a standalone
-        /// ZoeDepth: zoedepth-tiny, zoedepth-nyu-kitti.
+        /// Preset: tiny, small, tiny-zoe (with a tiny ZoeDepth), spatialvla_4b, a standalone
+        /// ZoeDepth: zoedepth-tiny, zoedepth-nyu-kitti; or a SpatialVLA `config.json` (a path
+        /// ending in `.json`).
         #[arg(long, default_value = "tiny")]
         preset: String,
         /// Output directory.
@@ -160,7 +161,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 );
                 return Ok(());
             }
-            let cfg = SpatialVlaConfig::preset(&preset)?;
+            let cfg = SpatialVlaConfig::preset_or_file(&preset)?;
             let proc = match processor {
                 Some(p) => Some(st_model::processor::ProcessorConfig::from_file(&p)?),
                 None => None,

@@ -40,54 +40,54 @@ enum Cmd {
 }
 
 #[derive(clap::Args, Debug)]
-struct RecordArgs {
+pub(crate) struct RecordArgs {
     /// Comma-separated tasks, or `all`.
     #[arg(long, default_value = "all")]
-    tasks: String,
+    pub(crate) tasks: String,
     /// Episode ids as a range `A..B` (end exclusive) or a comma list.
     #[arg(long, default_value = "0..24")]
-    episodes: String,
+    pub(crate) episodes: String,
     /// Seed recorded with each episode.
     #[arg(long, default_value_t = 0)]
-    seed: u64,
+    pub(crate) seed: u64,
     /// The episode store folder (created if missing, appended to otherwise).
     #[arg(long)]
-    out: PathBuf,
+    pub(crate) out: PathBuf,
     /// Image width of the recorded frames (intrinsics scale with it).
     #[arg(long, default_value_t = 640)]
-    width: usize,
+    pub(crate) width: usize,
     /// Image height.
     #[arg(long, default_value_t = 480)]
-    height: usize,
+    pub(crate) height: usize,
     /// Leave depth out of the recorded steps.
     #[arg(long)]
-    no_depth: bool,
+    pub(crate) no_depth: bool,
     /// Gaussian noise (metres, per axis) added to the expert's executed translations; the
     /// stored actions are the expert's clean ones (DART-style data). 0 records the plain expert.
     #[arg(long, default_value_t = 0.0)]
-    action_noise: f64,
+    pub(crate) action_noise: f64,
     /// Store only the episodes the expert completed (success).
     #[arg(long)]
-    only_successful: bool,
+    pub(crate) only_successful: bool,
     /// `plan` (the reference rollouts' expert, planned from the settled poses) or `reactive`
     /// (acts from the current state; with `--perturb-steps` it starts from perturbed states).
     #[arg(long, default_value = "plan")]
-    expert: String,
+    pub(crate) expert: String,
     /// Random actions before the reactive expert takes over (`--expert reactive`); those steps
     /// are stored with the reactive expert's action as their label, like every other.
     #[arg(long, default_value_t = 0)]
-    perturb_steps: usize,
+    pub(crate) perturb_steps: usize,
     /// DAgger data: roll out this learner (a checkpoint directory or `ws://HOST:PORT`) and label
     /// every visited state with the reactive expert's action (implies `--expert reactive`).
     #[arg(long)]
-    policy: Option<String>,
+    pub(crate) policy: Option<String>,
     /// With `--policy`: the probability that a step executes the expert's action instead of the
     /// learner's (DAgger's beta; 0 = the learner only).
     #[arg(long, default_value_t = 0.0)]
-    beta: f64,
+    pub(crate) beta: f64,
     /// ST-VLA settings, for a checkpoint `--policy`.
     #[command(flatten)]
-    stvla: StVlaArgs,
+    pub(crate) stvla: StVlaArgs,
 }
 
 #[derive(clap::Args, Debug)]
@@ -255,7 +255,7 @@ pub(crate) fn parse_tasks(s: &str) -> anyhow::Result<Vec<Task>> {
     Ok(s.split(',').map(Task::parse).collect::<Result<_, _>>()?)
 }
 
-fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
+pub(crate) fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
     use st_core::episode::{Episode, EpisodeMeta, Metric, Step};
     let tasks = parse_tasks(&a.tasks)?;
     let ids = parse_episodes(&a.episodes, cfg.layouts)?;
@@ -286,6 +286,12 @@ fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
     }
     let mut env = env(cfg, a.width, a.height, true)?;
     let mut store = st_data::EpisodeStore::open_or_create(&a.out)?;
+    // Episodes already stored with the same settings (a rerun of a stopped recording) are
+    // skipped: with equal settings they would come out bit-identical.
+    let recorded = (0..store.len())
+        .map(|i| store.read_meta(i))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut n_skipped = 0usize;
     let bar = indicatif::ProgressBar::new((tasks.len() * ids.len()) as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -323,12 +329,19 @@ fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
                 meta.extra
                     .insert("action_noise_m".into(), a.action_noise.to_string());
             }
+            if recorded.contains(&meta) {
+                n_skipped += 1;
+                bar.inc(1);
+                continue;
+            }
             let mut ep = Episode::new(task.instruction(), meta);
-            let mut pending: Option<st_sim::Observation> = None;
+            // The observation waiting for its action, with the objects' base-frame positions
+            // at that time (the training-only auxiliary targets, `st_data::privileged`).
+            let mut pending: Option<(st_sim::Observation, [f64; 3], [f64; 3])> = None;
             let no_depth = a.no_depth;
             let max = task.max_steps();
             let mut cb = |obs: &st_sim::Observation, r: &StepRecord| -> st_sim::error::Result<()> {
-                if let Some(prev) = pending.take() {
+                if let Some((prev, src, tgt)) = pending.take() {
                     let mut step = Step::new(
                         prev.rgb.clone(),
                         st_core::Action::from_array(r.label.unwrap_or(r.action)),
@@ -350,9 +363,15 @@ fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
                     ] {
                         step.metrics.insert(k.into(), Metric::Bool(v));
                     }
+                    st_data::privileged::record_object_positions(&mut step.metrics, src, tgt);
                     ep.push(step);
                 }
-                pending = Some(obs.clone());
+                let base = |p: &[f64; 7]| task.world_to_base([p[0], p[1], p[2]]);
+                pending = Some((
+                    obs.clone(),
+                    base(&r.src_pose_world),
+                    base(&r.tgt_pose_world),
+                ));
                 Ok(())
             };
             let rec = if let Some(policy) = learner.as_mut() {
@@ -395,9 +414,14 @@ fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
         }
     }
     bar.finish_and_clear();
-    let n = tasks.len() * ids.len();
+    let n = tasks.len() * ids.len() - n_skipped;
+    let skipped = if n_skipped > 0 {
+        format!("; {n_skipped} skipped, already in the store")
+    } else {
+        String::new()
+    };
     println!(
-        "ran {n} episodes, stored {n_stored} into {} (SR {n_sr}/{n}, GCS {n_gcs}/{n})",
+        "ran {n} episodes, stored {n_stored} into {} (SR {n_sr}/{n}, GCS {n_gcs}/{n}){skipped}",
         a.out.display()
     );
     Ok(())

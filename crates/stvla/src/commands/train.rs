@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context};
+use anyhow::{bail, ensure, Context};
 use st_train::config::{
     CoTrackerSettings, LoraSettings, LossKind, Schedule, Traces, TrainConfig, TrainMode,
 };
@@ -45,10 +45,14 @@ enum Command {
 
 #[derive(clap::Args, Debug)]
 struct RunArgs {
+    /// DAgger rounds instead of one training (`--dagger-rounds N`).
+    #[command(flatten)]
+    dagger: super::dagger::DaggerArgs,
     /// Base checkpoint directory (HF layout) to fine-tune (LoRA by default).
     #[arg(long, conflicts_with = "preset")]
     base: Option<PathBuf>,
-    /// Train a random model of this preset (tiny or small) from scratch (all parameters by default).
+    /// Train a random model of this preset (tiny or small), or of the architecture in a
+    /// `config.json` file (a path ending in `.json`), from scratch (all parameters by default).
     #[arg(long)]
     preset: Option<String>,
     /// Seed of the preset's random weights.
@@ -143,6 +147,11 @@ struct RunArgs {
     /// Loss: ce (cross-entropy on the action tokens) or mse (expected action).
     #[arg(long, default_value = "ce")]
     loss: String,
+    /// Weight of the training-only auxiliary loss: a linear head predicts the source and target
+    /// objects' offsets from the TCP (recorded by `stvla sim record`) from the hidden state the
+    /// first action id is predicted from. 0: off. Not part of the exported model.
+    #[arg(long, default_value_t = 0.0)]
+    aux_weight: f64,
     /// Log every N optimizer steps.
     #[arg(long, default_value_t = 1)]
     log_every: u64,
@@ -261,6 +270,7 @@ impl RunArgs {
             fit_grids,
             base_stats,
             targets: self.targets.parse()?,
+            aux_weight: self.aux_weight,
         })
     }
 }
@@ -303,6 +313,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             no_progress,
             stop_after,
         }) => {
+            if super::dagger::is_dagger_run(&run) {
+                ensure!(
+                    stop_after.is_none(),
+                    "--stop-after applies to one training; a DAgger run stops between stages"
+                );
+                return super::dagger::resume(&run, !no_progress);
+            }
             let mut t = Trainer::resume(&run)?;
             let s = t.train(RunOptions {
                 progress: !no_progress,
@@ -316,6 +333,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let Some(out) = args.run.out.clone() else {
                 bail!("--out RUN is required");
             };
+            if args.run.dagger.dagger_rounds > 0 {
+                let s = super::dagger::settings(cfg, &args.run.dagger)?;
+                return super::dagger::start(s, &out, !args.run.no_progress);
+            }
             let mut t = Trainer::create(cfg, &out)?;
             let s = t.train(RunOptions {
                 progress: !args.run.no_progress,
