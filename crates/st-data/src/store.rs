@@ -57,6 +57,9 @@ pub const FORMAT_NAME: &str = "stvla-episode-store";
 /// The format version this code writes and reads.
 pub const FORMAT_VERSION: u32 = 1;
 
+/// An episode's per-step actions and states ([`EpisodeStore::read_actions_states`]).
+pub type ActionsStates = (Vec<[f32; 7]>, Vec<[f32; 7]>);
+
 /// One line of `index.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct IndexEntry {
@@ -400,7 +403,7 @@ impl EpisodeStore {
 
     /// The actions and states of episode `index` from its `episode.json` alone (no frames read),
     /// for what needs only the targets (statistics, grid fitting).
-    pub fn read_actions_states(&self, index: usize) -> Result<(Vec<[f32; 7]>, Vec<[f32; 7]>)> {
+    pub fn read_actions_states(&self, index: usize) -> Result<ActionsStates> {
         let path = self.episode_dir(index)?.join("episode.json");
         let json: EpisodeJson = read_json(&path)?;
         Ok(json.steps.iter().map(|s| (s.action, s.state)).unzip())

@@ -2,7 +2,8 @@
 //! `PaliGemmaForConditionalGeneration` runs the very same network on the other side).
 //!
 //! ```text
-//! bench_train write DIR              tiny PaliGemma2-style checkpoint + batch.safetensors
+//! bench_train write DIR [PRESET]     tiny (or small) PaliGemma2-style checkpoint +
+//!                                    batch.safetensors
 //! bench_train time DIR MODE STEPS    MODE full|lora: one JSON line with the per-step CPU time
 //!                                    (min and mean over STEPS after 2 warm-up steps) split into
 //!                                    forward+loss, backward, optimizer
@@ -32,14 +33,15 @@ use st_train::optim::{clip_grad_norm, AdamW, AdamWParams};
 
 const N_EXAMPLES: usize = 8;
 
-fn config() -> st_model::SpatialVlaConfig {
-    let mut c = st_model::SpatialVlaConfig::tiny();
+/// The preset (`tiny` or `small`) as a PaliGemma-kind config.
+fn config(preset: &str) -> st_model::SpatialVlaConfig {
+    let mut c = st_model::SpatialVlaConfig::preset(preset).unwrap();
     c.model_type = "paligemma".into();
     c
 }
 
-fn write(dir: &Path) {
-    let cfg = config();
+fn write(dir: &Path, preset: &str) {
+    let cfg = config(preset);
     st_model::init::write_random_checkpoint(dir, &cfg, 0, None).unwrap();
     let s = cfg.vision_config.image_size;
     let n_img = cfg.vision_config.num_patches();
@@ -213,13 +215,13 @@ fn adapter(dir: &Path, out: &Path) {
 fn main() {
     let a: Vec<String> = std::env::args().collect();
     match a.get(1).map(String::as_str) {
-        Some("write") => write(Path::new(&a[2])),
+        Some("write") => write(Path::new(&a[2]), a.get(3).map_or("tiny", String::as_str)),
         Some("adapter") => adapter(Path::new(&a[2]), Path::new(&a[3])),
         Some("time") => time(
             Path::new(&a[2]),
             &a[3],
             a.get(4).and_then(|s| s.parse().ok()).unwrap_or(20),
         ),
-        _ => eprintln!("usage: bench_train write DIR | time DIR full|lora STEPS"),
+        _ => eprintln!("usage: bench_train write DIR [tiny|small] | time DIR full|lora STEPS"),
     }
 }

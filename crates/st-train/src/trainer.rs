@@ -42,6 +42,9 @@ use crate::loss::{batch_loss, example_loss, prediction_quality, SlotTables};
 use crate::model::TrainModel;
 use crate::optim::{clip_grad_norm, AdamW, AdamWParams};
 
+/// A mean loss and the gradients of it by variable name.
+pub type LossAndGrads = (f64, BTreeMap<String, Tensor>);
+
 /// One logged optimizer step (a line of `metrics.jsonl`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StepMetrics {
@@ -494,16 +497,12 @@ impl Trainer {
     /// Loss and gradients (by variable name) of the mean loss over `samples`, run in
     /// micro-batches of `batch_size`; within a micro-batch, samples of equal length (and prompt
     /// length) go through the model as one batch.
-    pub fn loss_and_grads(&self, samples: &[usize]) -> Result<(f64, BTreeMap<String, Tensor>)> {
+    pub fn loss_and_grads(&self, samples: &[usize]) -> Result<LossAndGrads> {
         Ok(self.losses_and_grads(samples)?.0)
     }
 
     /// [`Self::loss_and_grads`] and the mean auxiliary loss (when the head is on).
-    #[allow(clippy::type_complexity)]
-    fn losses_and_grads(
-        &self,
-        samples: &[usize],
-    ) -> Result<((f64, BTreeMap<String, Tensor>), Option<f64>)> {
+    fn losses_and_grads(&self, samples: &[usize]) -> Result<(LossAndGrads, Option<f64>)> {
         let mut acc: BTreeMap<String, Tensor> = BTreeMap::new();
         let mut total = 0f64;
         let mut aux_total = 0f64;
