@@ -14,8 +14,9 @@ use common::{p, stvla};
 
 use std::path::Path;
 
-fn record(store: &Path, episodes: &str, expert: &str) {
-    let (ok, _, err) = stvla(&[
+/// Records reactive-expert carrot episodes on random layouts; returns stdout.
+fn record(store: &Path, episodes: &str) -> String {
+    let (ok, out, err) = stvla(&[
         "sim",
         "--layouts",
         "random:100",
@@ -29,11 +30,12 @@ fn record(store: &Path, episodes: &str, expert: &str) {
         "--height",
         "48",
         "--expert",
-        expert,
+        "reactive",
         "--out",
         p(store),
     ]);
     assert!(ok, "{err}");
+    out
 }
 
 fn dagger(base: &Path, store: &Path, out: &Path, extra: &[&str]) -> (bool, String, String) {
@@ -93,7 +95,7 @@ fn store_metas(store: &Path) -> Vec<st_core::episode::EpisodeMeta> {
 fn dagger_rounds_aggregate_expert_labelled_rollouts_and_resume() {
     let tmp = tempfile::tempdir().unwrap();
     let store_a = tmp.path().join("store_a");
-    record(&store_a, "0..3", "reactive");
+    record(&store_a, "0..3");
     let copy = |dst: &Path| copy_dir(&store_a, dst);
     let store_b = tmp.path().join("store_b");
     copy(&store_b);
@@ -221,26 +223,8 @@ fn dagger_rounds_aggregate_expert_labelled_rollouts_and_resume() {
 fn recording_again_skips_the_stored_episodes_and_keeps_object_positions() {
     let tmp = tempfile::tempdir().unwrap();
     let store = tmp.path().join("store");
-    record(&store, "0..2", "reactive");
-    let (ok, out, err) = stvla(&[
-        "sim",
-        "--layouts",
-        "random:100",
-        "record",
-        "--tasks",
-        "carrot",
-        "--episodes",
-        "0..3",
-        "--width",
-        "64",
-        "--height",
-        "48",
-        "--expert",
-        "reactive",
-        "--out",
-        p(&store),
-    ]);
-    assert!(ok, "{err}");
+    record(&store, "0..2");
+    let out = record(&store, "0..3");
     assert!(out.contains("2 skipped"), "{out}");
     let s = st_data::EpisodeStore::open(&store).unwrap();
     assert_eq!(s.len(), 3);
