@@ -41,12 +41,17 @@ pub fn load_depth_mm(path: &Path) -> Result<DepthMap> {
         })?
         .decode()
         .map_err(|e| image_err(path, e))?;
-    if img.color().channel_count() != 1 {
+    if img.color() != image::ColorType::L16 {
         return Err(image_err(
             path,
             format!(
-                "expected a single-channel depth PNG in millimetres, got {:?}",
-                img.color()
+                "expected a single-channel 16-bit depth PNG in millimetres, got {:?}{}",
+                img.color(),
+                if img.color() == image::ColorType::L8 {
+                    " (8 bits cannot hold millimetres: a visualisation, not a depth map?)"
+                } else {
+                    ""
+                }
             ),
         ));
     }
@@ -146,6 +151,17 @@ mod tests {
         assert_eq!(back.get(0, 0), 0.0);
         assert_eq!(back.get(1, 0), 0.0);
         assert!((back.get(2, 1) - 1.235).abs() < 1e-6);
+    }
+
+    #[test]
+    fn an_8_bit_png_is_refused_as_depth() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("vis.png");
+        image::GrayImage::from_pixel(4, 3, image::Luma([200u8]))
+            .save(&p)
+            .unwrap();
+        let err = load_depth_mm(&p).unwrap_err().to_string();
+        assert!(err.contains("vis.png") && err.contains("16-bit"), "{err}");
     }
 
     #[test]

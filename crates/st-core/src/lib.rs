@@ -16,6 +16,7 @@
 
 pub mod action;
 pub mod depth;
+pub mod digest;
 pub mod episode;
 pub mod error;
 pub mod geometry;

@@ -1,6 +1,8 @@
 //! One policy step: RGB + depth + instruction -> 12 greedy action tokens -> the decoded,
 //! un-normalised 4 x 7 action chunk.
 
+use std::sync::atomic::AtomicBool;
+
 use candle_core::{Device, Tensor};
 use st_core::{DepthMap, Rgb8Image};
 
@@ -28,6 +30,8 @@ pub struct ActRequest<'a> {
     pub unnorm_key: String,
     /// Single image or TraceVLA-style.
     pub mode: InputMode,
+    /// Once set, generation stops with an error (a server's client left).
+    pub cancel: Option<&'a AtomicBool>,
 }
 
 /// The result of one step.
@@ -62,6 +66,15 @@ pub fn act(
                 req.intrinsics_key
             ))
         })?;
+    if (req.depth.width, req.depth.height) != (req.rgb.width, req.rgb.height) {
+        return Err(ModelError::Input {
+            name: "depth".into(),
+            message: format!(
+                "{}x{} does not match the {}x{} image (depth must be aligned with it)",
+                req.depth.width, req.depth.height, req.rgb.width, req.rgb.height
+            ),
+        });
+    }
     let stats = processor.stats(&req.unnorm_key)?;
     let k = k_entry.scaled(s, s);
     let kf: Vec<f32> = k.iter().flatten().map(|&v| v as f32).collect();
@@ -95,7 +108,7 @@ pub fn act(
         prefix_len: None,
     };
     let chunk = processor.action_chunk_size;
-    let (gen, _) = model.generate_greedy(&inputs, 3 * chunk, false)?;
+    let (gen, _) = model.generate_greedy_cancellable(&inputs, 3 * chunk, false, req.cancel)?;
     let token_ids = gen.into_iter().next().unwrap_or_default();
     let tok = ActionTokenizer::new(&processor.bin_policy, cfg.action_token_begin_idx);
     let dec = tok.decode_chunk(&token_ids, chunk)?;

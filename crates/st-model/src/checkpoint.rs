@@ -217,6 +217,12 @@ impl TensorStore {
         let bytes = mmap
             .and_then(|m| m.get(e.start..e.end))
             .ok_or_else(|| candle_core::Error::Msg(format!("tensor `{stored}`: bad offsets")))?;
+        if let Some(i) = first_non_finite(bytes, src) {
+            candle_core::bail!(
+                "tensor `{stored}` holds a non-finite value (NaN or infinity) at element {i}: \
+                 the weights are corrupt"
+            );
+        }
         let t = Tensor::from_raw_buffer(bytes, src, &e.shape, dev)?;
         if let Some(m) = mmap {
             release_pages(m, e.start, e.end - e.start);
@@ -241,6 +247,23 @@ impl TensorStore {
     pub fn var_builder(&self, dtype: DType, dev: &Device) -> VarBuilder<'_> {
         let backend: Box<dyn candle_nn::var_builder::SimpleBackend + '_> = Box::new(Backend(self));
         VarBuilder::from_backend(backend, dtype, dev.clone())
+    }
+}
+
+/// The index of the first NaN or infinity in little-endian `bytes` of `dtype` (F32, BF16 or
+/// F16: all exponent bits set), read from the raw bits without converting.
+fn first_non_finite(bytes: &[u8], dtype: DType) -> Option<usize> {
+    match dtype {
+        DType::F32 => bytes.chunks_exact(4).position(|b| {
+            u32::from_le_bytes([b[0], b[1], b[2], b[3]]) & 0x7f80_0000 == 0x7f80_0000
+        }),
+        DType::BF16 => bytes
+            .chunks_exact(2)
+            .position(|b| u16::from_le_bytes([b[0], b[1]]) & 0x7f80 == 0x7f80),
+        DType::F16 => bytes
+            .chunks_exact(2)
+            .position(|b| u16::from_le_bytes([b[0], b[1]]) & 0x7c00 == 0x7c00),
+        _ => None,
     }
 }
 

@@ -8,6 +8,8 @@
 //!   prompt, original first: the `<image>` slots are filled in order. The prompt stays one
 //!   bidirectional prefix, and positions are 1-based over the whole (2N + 2 + L)-token sequence.
 
+use crate::error::{ModelError, Result};
+
 /// How the images enter the prompt.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum InputMode {
@@ -53,6 +55,46 @@ pub fn prompt_ids(
     ids
 }
 
+/// The default limit on an instruction's tokens: SimplerEnv's and LIBERO's instructions are
+/// under 40, and attention memory grows with the square of the prompt.
+pub const DEFAULT_MAX_TEXT_TOKENS: usize = 512;
+
+/// Token ids of an instruction as SpatialVLA's processor makes them: trimmed, lower-cased,
+/// followed by `"\n"`, no bos. An instruction of more than `max_tokens` tokens is refused (it
+/// is checked in bytes first, so a huge prompt is not tokenised at all: a token holds at least
+/// one byte).
+pub fn instruction_ids(
+    tokenizer: &tokenizers::Tokenizer,
+    instruction: &str,
+    max_tokens: usize,
+) -> Result<Vec<u32>> {
+    let too_long = |n: &str| ModelError::Input {
+        name: "prompt".into(),
+        message: format!(
+            "{n}, more than the limit of {max_tokens} tokens (raise it with --max-prompt-tokens)"
+        ),
+    };
+    let text = format!("{}\n", instruction.trim().to_lowercase());
+    if text.len() > max_tokens.saturating_mul(MAX_BYTES_PER_TOKEN) {
+        return Err(too_long(&format!("{} bytes", text.len())));
+    }
+    let ids = tokenizer
+        .encode(text.as_str(), false)
+        .map_err(|e| ModelError::Input {
+            name: "prompt".into(),
+            message: format!("tokenizer: {e}"),
+        })?
+        .get_ids()
+        .to_vec();
+    if ids.len() > max_tokens {
+        return Err(too_long(&format!("{} tokens", ids.len())));
+    }
+    Ok(ids)
+}
+
+/// Bytes per token above which [`instruction_ids`] refuses a prompt before tokenising it.
+const MAX_BYTES_PER_TOKEN: usize = 64;
+
 /// Text ids for checkpoints without a `tokenizer.json` (e.g. the upstream tiny fixture): byte
 /// `b` of `text` becomes `FIRST_BYTE_ID + b`, the ids of [`crate::byte_tokenizer`]'s
 /// `tokenizer.json`, wrapped modulo the room below `image_token` when a config has fewer than
@@ -73,6 +115,29 @@ mod tests {
         let ids = byte_text_ids("put the spoon on the towel\n", 299);
         assert!(ids.iter().all(|&i| (3..299).contains(&i)));
         assert_eq!(ids.len(), 27);
+    }
+
+    #[test]
+    fn long_instructions_are_refused_and_short_ones_encoded() {
+        let cfg = crate::config::SpatialVlaConfig::preset("small").unwrap();
+        let json = crate::byte_tokenizer::byte_tokenizer_json(&cfg).unwrap();
+        let tok = tokenizers::Tokenizer::from_bytes(json.as_bytes()).unwrap();
+        let ids = instruction_ids(&tok, "  Put Carrot  ", 16).unwrap();
+        assert_eq!(ids, byte_text_ids("put carrot\n", cfg.image_token_index));
+        // 16 tokens pass, 17 do not (byte tokenizer: one token per byte, "\n" included).
+        assert_eq!(
+            instruction_ids(&tok, &"a".repeat(15), 16).unwrap().len(),
+            16
+        );
+        let err = instruction_ids(&tok, &"a".repeat(16), 16)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("prompt") && err.contains("17 tokens"), "{err}");
+        // A huge prompt is refused by its bytes, before tokenising.
+        let err = instruction_ids(&tok, &"a".repeat(1 << 20), 16)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("bytes"), "{err}");
     }
 
     #[test]

@@ -111,6 +111,44 @@ fn wrong_dtype_is_named() {
 }
 
 #[test]
+fn non_finite_weights_are_refused_naming_the_tensor() {
+    use st_model::candle_core::DType as T;
+    for (dtype, bad) in [
+        (T::F32, f32::NAN),
+        (T::BF16, f32::INFINITY),
+        (T::F16, f32::NAN),
+    ] {
+        let d = tempfile::tempdir().unwrap();
+        tiny(d.path());
+        let mut w: BTreeMap<String, Tensor> = weights(d.path())
+            .into_iter()
+            .map(|(k, v)| (k, v.to_dtype(dtype).unwrap()))
+            .collect();
+        let name = "language_model.model.layers.0.self_attn.q_proj.weight";
+        let t = &w[name];
+        let mut v = t
+            .to_dtype(T::F32)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        v[5] = bad;
+        let back = Tensor::from_vec(v, t.shape(), t.device())
+            .unwrap()
+            .to_dtype(dtype)
+            .unwrap();
+        w.insert(name.into(), back);
+        write_tensors(&d.path().join("model.safetensors"), &w).unwrap();
+        let e = load_err(d.path());
+        assert!(
+            e.contains(name) && e.contains("non-finite") && e.contains("element 5"),
+            "{dtype:?}: {e}"
+        );
+    }
+}
+
+#[test]
 fn truncated_file_is_named() {
     let d = tempfile::tempdir().unwrap();
     tiny(d.path());

@@ -23,7 +23,9 @@ pub mod scripted;
 pub mod stvla;
 
 pub use error::PolicyError;
-pub use policy::{ActionChunk, Policy, PolicyFactory, PolicyMetadata, PolicyObservation};
+pub use policy::{
+    ActionChunk, CancelFlag, Policy, PolicyFactory, PolicyMetadata, PolicyObservation,
+};
 pub use quantized::{ActionGrid, QuantizedPolicy};
 pub use replay::ReplayPolicy;
 pub use scripted::ScriptedPolicy;

@@ -68,12 +68,19 @@ pub trait Policy: Send {
     fn reset(&mut self);
     /// Maps the current observation to an action chunk.
     fn infer(&mut self, obs: &PolicyObservation) -> Result<ActionChunk>;
+    /// Gives the policy a flag that, once set, asks a running [`Policy::infer`] to stop early
+    /// with an error (a server sets it when the client leaves). Policies whose inference is
+    /// quick ignore it.
+    fn set_cancel(&mut self, _cancel: CancelFlag) {}
     /// The Spatial Traces the last [`Policy::infer`] used, in its image's pixels (none for
     /// policies without traces); evaluations draw them into the episode videos.
     fn last_traces(&self) -> &[st_traces::Trace] {
         &[]
     }
 }
+
+/// A flag shared between a server connection and its policy: set when the client left.
+pub type CancelFlag = std::sync::Arc<std::sync::atomic::AtomicBool>;
 
 /// Builds a fresh policy (one per server connection, so per-connection state stays apart).
 pub type PolicyFactory = std::sync::Arc<dyn Fn() -> Result<Box<dyn Policy>> + Send + Sync>;

@@ -87,6 +87,10 @@ impl Policy for QuantizedPolicy {
     fn last_traces(&self) -> &[st_traces::Trace] {
         self.inner.last_traces()
     }
+
+    fn set_cancel(&mut self, cancel: crate::policy::CancelFlag) {
+        self.inner.set_cancel(cancel);
+    }
 }
 
 #[cfg(test)]

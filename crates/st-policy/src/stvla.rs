@@ -18,7 +18,7 @@ use st_traces::{
 };
 
 use crate::error::{PolicyError, Result};
-use crate::policy::{ActionChunk, Policy, PolicyMetadata, PolicyObservation};
+use crate::policy::{ActionChunk, CancelFlag, Policy, PolicyMetadata, PolicyObservation};
 
 /// How Spatial Traces reach the model.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -98,6 +98,8 @@ pub struct StVlaConfig {
     pub ensemble: bool,
     /// Separator token between the two images in TraceVLA mode.
     pub separator: u32,
+    /// Prompts of more tokens are refused (attention memory grows with their square).
+    pub max_prompt_tokens: usize,
 }
 
 impl Default for StVlaConfig {
@@ -110,6 +112,7 @@ impl Default for StVlaConfig {
             unnorm_key: None,
             ensemble: true,
             separator: st_model::prompt::TRACEVLA_SEPARATOR,
+            max_prompt_tokens: st_model::prompt::DEFAULT_MAX_TEXT_TOKENS,
         }
     }
 }
@@ -181,14 +184,11 @@ impl StVlaModel {
         &self.processor
     }
 
-    /// Token ids of an instruction as SpatialVLA's processor makes them: lower-cased, followed by
-    /// `"\n"`, no bos.
-    pub fn text_ids(&self, instruction: &str) -> Result<Vec<u32>> {
-        let text = format!("{}\n", instruction.trim().to_lowercase());
-        self.tokenizer
-            .encode(text.as_str(), false)
-            .map(|e| e.get_ids().to_vec())
-            .map_err(|e| PolicyError::Inference(format!("tokenizer: {e}")))
+    /// Token ids of an instruction as SpatialVLA's processor makes them
+    /// ([`st_model::prompt::instruction_ids`]); more than `max_tokens` tokens are refused.
+    pub fn text_ids(&self, instruction: &str, max_tokens: usize) -> Result<Vec<u32>> {
+        st_model::prompt::instruction_ids(&self.tokenizer, instruction, max_tokens)
+            .map_err(|e| PolicyError::BadObservation(e.to_string()))
     }
 }
 
@@ -203,6 +203,7 @@ pub struct StVlaPolicy {
     ensembler: ChunkEnsembler,
     text: Option<(String, Vec<u32>)>,
     last_traces: Vec<st_traces::Trace>,
+    cancel: Option<CancelFlag>,
 }
 
 impl StVlaPolicy {
@@ -237,6 +238,7 @@ impl StVlaPolicy {
             ensembler: ChunkEnsembler::new(chunk, -0.8),
             text: None,
             last_traces: Vec::new(),
+            cancel: None,
             cfg,
         })
     }
@@ -247,7 +249,7 @@ impl StVlaPolicy {
                 return Ok(ids.clone());
             }
         }
-        let ids = self.shared.text_ids(prompt)?;
+        let ids = self.shared.text_ids(prompt, self.cfg.max_prompt_tokens)?;
         self.text = Some((prompt.to_owned(), ids.clone()));
         Ok(ids)
     }
@@ -284,6 +286,10 @@ impl Policy for StVlaPolicy {
 
     fn last_traces(&self) -> &[st_traces::Trace] {
         &self.last_traces
+    }
+
+    fn set_cancel(&mut self, cancel: CancelFlag) {
+        self.cancel = Some(cancel);
     }
 
     fn infer(&mut self, obs: &PolicyObservation) -> Result<ActionChunk> {
@@ -328,6 +334,7 @@ impl Policy for StVlaPolicy {
             } else {
                 InputMode::Single
             },
+            cancel: self.cancel.as_deref(),
         };
         let out = act(&self.shared.model, &self.shared.processor, &req)
             .map_err(|e| PolicyError::Inference(e.to_string()))?;

@@ -12,6 +12,9 @@ pub enum ServeError {
     /// The server sent an error text frame.
     #[error("server error: {0}")]
     Remote(String),
+    /// A server setting is unusable.
+    #[error("server config: {0}")]
+    Config(String),
     /// A socket or websocket failure.
     #[error("connection: {0}")]
     Connection(String),

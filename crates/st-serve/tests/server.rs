@@ -26,13 +26,17 @@ struct TestServer {
 
 impl TestServer {
     fn start(max_message_bytes: usize) -> Self {
-        // Action i of every episode has x = i, so each client can check its own sequence.
-        let actions: Vec<[f32; 7]> = (0..1000)
-            .map(|i| [i as f32, 0., 0., 0., 0., 0., 1.])
-            .collect();
-        let factory: PolicyFactory = Arc::new(move || {
-            Ok(Box::new(ReplayPolicy::new(actions.clone(), 1)?) as Box<dyn Policy>)
-        });
+        Self::start_with(
+            ServerConfig {
+                max_message_bytes,
+                log: false,
+                ..ServerConfig::default()
+            },
+            replay_factory(),
+        )
+    }
+
+    fn start_with(cfg: ServerConfig, factory: PolicyFactory) -> Self {
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
         let (addr_tx, addr_rx) = std::sync::mpsc::channel();
         let thread = std::thread::spawn(move || {
@@ -44,10 +48,6 @@ impl TestServer {
             rt.block_on(async move {
                 let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
                 addr_tx.send(l.local_addr().unwrap()).unwrap();
-                let cfg = ServerConfig {
-                    max_message_bytes,
-                    log: false,
-                };
                 st_serve::serve(l, factory, cfg, async {
                     let _ = rx.await;
                 })
@@ -66,6 +66,14 @@ impl TestServer {
     fn url(&self) -> String {
         format!("ws://{}", self.addr)
     }
+}
+
+/// Action i of every episode has x = i, so each client can check its own sequence.
+fn replay_factory() -> PolicyFactory {
+    let actions: Vec<[f32; 7]> = (0..1000)
+        .map(|i| [i as f32, 0., 0., 0., 0., 0., 1.])
+        .collect();
+    Arc::new(move || Ok(Box::new(ReplayPolicy::new(actions.clone(), 1)?) as Box<dyn Policy>))
 }
 
 impl Drop for TestServer {
@@ -184,7 +192,13 @@ fn bad_requests_get_text_errors_and_others_keep_being_served() {
         false,
     );
     let _ = big.send(Message::Binary(huge.into()));
-    assert!(!matches!(big.read(), Ok(Message::Binary(_))));
+    match big.read() {
+        Ok(Message::Close(Some(c))) => {
+            assert_eq!(u16::from(c.code), 1009, "{c:?}");
+            assert!(c.reason.contains("too"), "{c:?}");
+        }
+        other => panic!("expected close 1009, got {other:?}"),
+    }
 
     // A client that vanishes mid-episode.
     let mut gone = raw_client(&server.url());
@@ -217,5 +231,167 @@ fn concurrent_clients_keep_their_own_state() {
         .collect();
     for w in workers {
         w.join().unwrap();
+    }
+}
+
+/// A client request with extra handshake headers; the HTTP status when refused.
+fn connect_with(url: &str, headers: &[(&str, &str)]) -> Result<Ws, u16> {
+    use tungstenite::client::IntoClientRequest;
+    let mut req = url.into_client_request().unwrap();
+    for (k, v) in headers {
+        req.headers_mut().insert(
+            tungstenite::http::HeaderName::from_bytes(k.as_bytes()).unwrap(),
+            v.parse().unwrap(),
+        );
+    }
+    match tungstenite::connect(req) {
+        Ok((ws, _)) => Ok(ws),
+        Err(tungstenite::Error::Http(r)) => Err(r.status().as_u16()),
+        Err(e) => panic!("unexpected handshake error {e}"),
+    }
+}
+
+#[test]
+fn cross_origin_pages_are_refused_unless_allowed() {
+    let server = TestServer::start(1 << 20);
+    let url = server.url();
+    // No Origin (not a browser) and a page of the same host: accepted.
+    assert!(connect_with(&url, &[]).is_ok());
+    assert!(connect_with(&url, &[("Origin", "http://127.0.0.1:3000")]).is_ok());
+    // Any other page: 403.
+    assert_eq!(
+        connect_with(&url, &[("Origin", "http://evil.example")]).err(),
+        Some(403)
+    );
+    assert_eq!(connect_with(&url, &[("Origin", "null")]).err(), Some(403));
+    let open = TestServer::start_with(
+        ServerConfig {
+            allowed_origins: vec!["http://lab-pc:3000".into()],
+            log: false,
+            ..ServerConfig::default()
+        },
+        replay_factory(),
+    );
+    assert!(connect_with(&open.url(), &[("Origin", "http://lab-pc:3000")]).is_ok());
+    assert_eq!(
+        connect_with(&open.url(), &[("Origin", "http://lab-pc:4000")]).err(),
+        Some(403)
+    );
+}
+
+#[test]
+fn connections_beyond_the_cap_get_503_and_slots_come_back() {
+    let server = TestServer::start_with(
+        ServerConfig {
+            max_connections: 2,
+            log: false,
+            ..ServerConfig::default()
+        },
+        replay_factory(),
+    );
+    let url = server.url();
+    let a = raw_client(&url);
+    let mut b = RemotePolicy::connect(&url).unwrap();
+    assert_eq!(connect_with(&url, &[]).err(), Some(503));
+    drop(a);
+    // The slot comes back once the server has seen the connection end.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let mut c = loop {
+        match connect_with(&url, &[]) {
+            Ok(ws) => break ws,
+            Err(503) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
+            Err(s) => panic!("status {s}"),
+        }
+    };
+    assert!(matches!(c.read().unwrap(), Message::Binary(_)));
+    assert_eq!(b.infer(&obs()).unwrap().actions[0][0], 0.0);
+    assert!(ServerConfig {
+        max_connections: 0,
+        ..ServerConfig::default()
+    }
+    .validate()
+    .is_err());
+    assert!(ServerConfig {
+        max_message_bytes: 0,
+        ..ServerConfig::default()
+    }
+    .validate()
+    .is_err());
+}
+
+/// A policy whose inference runs until it is cancelled (or 60 s), recording that it was.
+struct Slow {
+    cancel: Option<st_policy::CancelFlag>,
+    cancelled: Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl Policy for Slow {
+    fn metadata(&self) -> st_policy::PolicyMetadata {
+        st_policy::PolicyMetadata {
+            policy: "replay".into(),
+            action_horizon: 1,
+            action_dim: 7,
+            image_size: None,
+            uses_depth: false,
+        }
+    }
+    fn reset(&mut self) {}
+    fn set_cancel(&mut self, cancel: st_policy::CancelFlag) {
+        self.cancel = Some(cancel);
+    }
+    fn infer(
+        &mut self,
+        _: &PolicyObservation,
+    ) -> Result<st_policy::ActionChunk, st_policy::PolicyError> {
+        use std::sync::atomic::Ordering;
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_secs(60) {
+            if self
+                .cancel
+                .as_ref()
+                .is_some_and(|c| c.load(Ordering::Relaxed))
+            {
+                self.cancelled.store(true, Ordering::Relaxed);
+                return Err(st_policy::PolicyError::Inference("cancelled".into()));
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        Ok(st_policy::ActionChunk {
+            actions: vec![[0.0; 7]],
+        })
+    }
+}
+
+#[test]
+fn an_inference_stops_when_its_client_leaves() {
+    let cancelled = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = cancelled.clone();
+    let factory: PolicyFactory = Arc::new(move || {
+        Ok(Box::new(Slow {
+            cancel: None,
+            cancelled: flag.clone(),
+        }) as Box<dyn Policy>)
+    });
+    let server = TestServer::start_with(
+        ServerConfig {
+            log: false,
+            ..ServerConfig::default()
+        },
+        factory,
+    );
+    let mut ws = raw_client(&server.url());
+    ws.send(Message::Binary(encode_request(&obs(), false).into()))
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    ws.close(None).unwrap();
+    let _ = ws.flush();
+    drop(ws);
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !cancelled.load(std::sync::atomic::Ordering::Relaxed) {
+        assert!(
+            Instant::now() < deadline,
+            "the inference went on after its client left"
+        );
+        std::thread::sleep(Duration::from_millis(20));
     }
 }

@@ -91,21 +91,29 @@ impl SpatialTracesConfig {
 
     /// Checks the parameters, naming the bad one.
     pub fn validate(&self) -> Result<()> {
-        if self.buffer < 2 {
+        if !(2..=MAX_BUFFER).contains(&self.buffer) {
             return Err(TraceError::Invalid(format!(
-                "spatial traces: buffer must hold at least 2 frames, got {}",
+                "spatial traces: buffer must hold 2 to {MAX_BUFFER} frames, got {}",
                 self.buffer
             )));
         }
-        if self.grid_size == 0 {
-            return Err(TraceError::Invalid(
-                "spatial traces: grid_size must be at least 1".into(),
-            ));
+        if !(1..=MAX_GRID_SIZE).contains(&self.grid_size) {
+            return Err(TraceError::Invalid(format!(
+                "spatial traces: grid_size must be 1 to {MAX_GRID_SIZE} (points per side), got {}",
+                self.grid_size
+            )));
         }
         self.select.validate()?;
         self.depth.validate()
     }
 }
+
+/// The largest accepted buffer, in frames (the paper uses at most 30; each buffered 640x480
+/// frame holds ~2.5 MB).
+pub const MAX_BUFFER: usize = 256;
+
+/// The largest accepted grid side (a 256 x 256 grid already tracks 65,536 points per frame).
+pub const MAX_GRID_SIZE: usize = 256;
 
 /// What one step produced.
 #[derive(Clone, Debug, PartialEq)]

@@ -108,6 +108,10 @@ struct CheckpointState {
     step: u64,
     adam_t: u64,
     dropout_calls: u64,
+    /// BLAKE3 of every other file of the checkpoint, checked on resume (absent in checkpoints
+    /// written before digests were recorded).
+    #[serde(default)]
+    digests: BTreeMap<String, String>,
 }
 
 /// Runtime switches that are not part of the run's config.
@@ -442,7 +446,23 @@ impl Trainer {
 
     /// Reopens the run in `run` at its latest checkpoint (or at the start when it has none).
     pub fn resume(run: &Path) -> Result<Self> {
+        Self::resume_from(run, None)
+    }
+
+    /// Reopens the run in `run` at the checkpoint `from` (a name under `checkpoints/`, e.g.
+    /// `step-00000500`), or at the latest when `None`. The checkpoint's files are checked against
+    /// the digests recorded when it was written before anything is loaded; a damaged one is
+    /// refused, naming the newest intact checkpoint before it.
+    pub fn resume_from(run: &Path, from: Option<&str>) -> Result<Self> {
         let cfg: TrainConfig = read_json(&run.join("config.json"))?;
+        let ck = match from {
+            Some(name) => Some(named_checkpoint(run, name)?),
+            None => latest_checkpoint(run)?,
+        };
+        if let Some(ck) = &ck {
+            verify_checkpoint(run, ck)?;
+        }
+        remove_partial_writes(run)?;
         let mut t = Self::build(cfg, run)?;
         let info: DataInfo = read_json(&run.join("data.json"))?;
         if info.train_episodes != t.data.train_episodes
@@ -461,8 +481,8 @@ impl Trainer {
                 ),
             });
         }
-        if let Some(ck) = latest_checkpoint(run)? {
-            t.load_checkpoint(&ck)?;
+        if let Some(ck) = &ck {
+            t.load_checkpoint(ck)?;
         }
         let step = t.step;
         t.history = truncate_jsonl(&run.join("metrics.jsonl"), |m: &StepMetrics| m.step <= step)?;
@@ -720,12 +740,14 @@ impl Trainer {
             &self.opt.state_tensors()?,
         )?;
         let calls = self.model.adapters.as_ref().map_or(0, |a| a.state.calls());
+        let digests = st_core::digest::dir_digests(&tmp, |n| n != "state.json")?;
         write_json(
             &tmp.join("state.json"),
             &CheckpointState {
                 step: self.step,
                 adam_t: self.opt.t,
                 dropout_calls: calls,
+                digests,
             },
         )?;
         let dst = root.join(&name);
@@ -798,6 +820,89 @@ pub fn latest_checkpoint(run: &Path) -> Result<Option<PathBuf>> {
         });
     }
     Ok(Some(dir))
+}
+
+/// Removes the `.tmp-*` folders an interrupted run left in `run` and `run/checkpoints` (a
+/// checkpoint or `final/` being written when it stopped; complete ones are renamed into place).
+fn remove_partial_writes(run: &Path) -> Result<()> {
+    for dir in [run.to_path_buf(), run.join("checkpoints")] {
+        for entry in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
+            if entry.file_name().to_string_lossy().starts_with(".tmp-") {
+                let p = entry.path();
+                std::fs::remove_dir_all(&p).map_err(io_err(&p))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The checkpoint `name` of `run` (refused when it is not a complete checkpoint).
+fn named_checkpoint(run: &Path, name: &str) -> Result<PathBuf> {
+    let dir = run.join("checkpoints").join(name);
+    if name.contains(['/', '\\']) || !dir.join("state.json").exists() {
+        return Err(TrainError::Run {
+            dir: run.to_path_buf(),
+            message: format!(
+                "--from {name}: no complete checkpoint checkpoints/{name} (has: {})",
+                checkpoint_names(run).join(", ")
+            ),
+        });
+    }
+    Ok(dir)
+}
+
+/// The names of `run`'s complete checkpoints, oldest first.
+fn checkpoint_names(run: &Path) -> Vec<String> {
+    let root = run.join("checkpoints");
+    let mut names: Vec<String> = std::fs::read_dir(&root)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("step-") && root.join(n).join("state.json").exists())
+        .collect();
+    names.sort();
+    names
+}
+
+/// Problems of checkpoint `dir`: an unreadable `state.json`, or files that differ from their
+/// recorded digests (empty when intact).
+fn checkpoint_problems(dir: &Path) -> Vec<String> {
+    match read_json::<CheckpointState>(&dir.join("state.json")) {
+        Ok(st) => st_core::digest::mismatches(dir, &st.digests),
+        Err(e) => vec![e.to_string()],
+    }
+}
+
+/// Refuses a damaged checkpoint `ck` of `run`, naming the newest intact one before it.
+fn verify_checkpoint(run: &Path, ck: &Path) -> Result<()> {
+    let problems = checkpoint_problems(ck);
+    if problems.is_empty() {
+        return Ok(());
+    }
+    let this = ck
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let previous = checkpoint_names(run)
+        .into_iter()
+        .rev()
+        .filter(|n| *n < this)
+        .find(|n| checkpoint_problems(&run.join("checkpoints").join(n)).is_empty());
+    let hint = match previous {
+        Some(p) => format!(
+            "; the newest intact checkpoint before it is {p}: `stvla train resume {} --from {p}`",
+            run.display()
+        ),
+        None => "; no intact checkpoint before it".into(),
+    };
+    Err(TrainError::Run {
+        dir: run.to_path_buf(),
+        message: format!(
+            "checkpoint {this} is damaged: {}{hint}",
+            problems.join("; ")
+        ),
+    })
 }
 
 /// The folder holding a run's trained tensors: `final/`, else the latest checkpoint.

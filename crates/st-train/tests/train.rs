@@ -283,6 +283,61 @@ fn same_seed_gives_bit_identical_runs_and_resume_reproduces_them() {
 }
 
 #[test]
+fn a_damaged_checkpoint_is_refused_naming_the_intact_one_before_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("store");
+    synthetic_store(&data, 2, 6);
+    let cfg = st_train::TrainConfig {
+        epochs: 2,
+        checkpoint_every: 2,
+        ..tiny_config(&data)
+    };
+    let run = dir.path().join("run");
+    let mut whole = Trainer::create(cfg.clone(), &dir.path().join("whole")).unwrap();
+    let full = whole.train(RunOptions::default()).unwrap();
+    let mut t = Trainer::create(cfg, &run).unwrap();
+    t.train(RunOptions {
+        progress: false,
+        stop_after: Some(4),
+    })
+    .unwrap();
+    drop(t);
+    let ck = run.join("checkpoints");
+    // 4 KB of flipped bytes in the latest checkpoint's optimizer state (finite values: only the
+    // digest recorded at write time can tell).
+    let opt = ck.join("step-00000004/optimizer.safetensors");
+    let mut bytes = std::fs::read(&opt).unwrap();
+    let n = bytes.len();
+    for b in &mut bytes[n - 4096..] {
+        *b ^= 0x01;
+    }
+    std::fs::write(&opt, bytes).unwrap();
+    // A partial write left by a killed run.
+    std::fs::create_dir_all(ck.join(".tmp-step-00000006-99999")).unwrap();
+    let e = Trainer::resume(&run).unwrap_err().to_string();
+    assert!(
+        e.contains("step-00000004")
+            && e.contains("optimizer.safetensors")
+            && e.contains("--from step-00000002"),
+        "{e}"
+    );
+    let e = Trainer::resume_from(&run, Some("step-9"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("step-00000002"), "{e}");
+    let mut t = Trainer::resume_from(&run, Some("step-00000002")).unwrap();
+    assert!(!ck.join(".tmp-step-00000006-99999").exists());
+    assert_eq!(t.step, 2);
+    let s = t.train(RunOptions::default()).unwrap();
+    same_losses(
+        &full.history,
+        &s.history,
+        2,
+        "resumed from the intact checkpoint",
+    );
+}
+
+#[test]
 fn traced_samples_train_and_bad_settings_are_named() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("store");

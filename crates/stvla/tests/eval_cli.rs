@@ -51,11 +51,15 @@ fn scripted_eval_reports_resumes_and_parallelises() {
     assert!(stdout.contains("mean: GCS"), "{stdout}");
     let v = info(&a);
     assert_eq!(v["overall"]["n_episodes"], 4);
+    // The known outcome: the scripted expert solves these episodes.
     for t in ["carrot", "spoon"] {
         let r = &v["per_task"][t];
         assert_eq!(r["n_episodes"], 2);
-        let (g, s) = (r["gcs"].as_f64().unwrap(), r["sr"].as_f64().unwrap());
-        assert!((0.0..=1.0).contains(&g) && s <= g, "{r}");
+        assert_eq!(
+            (r["gcs"].as_f64(), r["sr"].as_f64()),
+            (Some(1.0), Some(1.0)),
+            "{t}: {r}"
+        );
     }
     let md = std::fs::read_to_string(a.join("results.md")).unwrap();
     assert!(
@@ -180,6 +184,69 @@ fn checkpoint_eval_writes_videos_and_sweeps_combine() {
         !ok && err.contains("run 1 (odd)") && err.contains("expected lk or cotracker3"),
         "{err}"
     );
+
+    // Runs are keyed by the checkpoint's content: new weights at the same path are refused in
+    // the old run's folder instead of being mixed into its table.
+    let single = tmp.path().join("single");
+    let one = [
+        "eval",
+        "--policy",
+        ck.to_str().unwrap(),
+        "--tasks",
+        "carrot",
+        "--episodes",
+        "0",
+        "--video-width",
+        "0",
+        "--out",
+        single.to_str().unwrap(),
+    ];
+    let (ok, _, err) = stvla(&one);
+    assert!(ok, "{err}");
+    let other = tmp.path().join("other");
+    let (ok, _, err) = stvla(&[
+        "model",
+        "init",
+        "--preset",
+        "tiny",
+        "--seed",
+        "9",
+        "--out",
+        other.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    std::fs::copy(
+        other.join("model.safetensors"),
+        ck.join("model.safetensors"),
+    )
+    .unwrap();
+    let (ok, _, err) = stvla(&one);
+    assert!(
+        !ok && err.contains("run.json") && err.contains("checkpoint_digest"),
+        "{err}"
+    );
+    // Nonsense sizes are refused before any work.
+    for (flag, v) in [
+        ("--jobs", "0"),
+        ("--episodes", "0..18446744073709551615"),
+        ("--episodes", "0..10000000000"),
+        ("--episodes", "1,1,1"),
+    ] {
+        let (ok, _, err) = stvla(&[
+            "eval",
+            "--policy",
+            "scripted",
+            flag,
+            v,
+            "--out",
+            tmp.path().join("never").to_str().unwrap(),
+        ]);
+        assert!(
+            !ok && !err.contains("panicked") && err.contains(v.split(',').next().unwrap()),
+            "{flag} {v}: {err}"
+        );
+    }
+    assert!(!tmp.path().join("never").exists());
 
     // A bad sweep file names itself.
     std::fs::write(&sweep, "out = 3\n").unwrap();

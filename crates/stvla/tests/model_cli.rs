@@ -149,6 +149,36 @@ fn init_then_info_forward_act() {
         "put carrot on plate",
     ]);
     assert!(ok, "{err}");
+    // Prompts past the limits are refused with clear errors, not an abort: an instruction of
+    // 20k characters (the prompt-token limit), 20k text ids (the model's 8,192 positions),
+    // and a depth map that does not match the image.
+    let long = "put the spoon on the towel ".repeat(800);
+    let base = ["model", "act", p(&ck), "--image", p(&ip), "--depth", p(&dp)];
+    let (ok, _, err) = stvla(&[&base[..], &["--instruction", &long]].concat());
+    assert!(
+        !ok && err.contains("prompt") && err.contains("--max-prompt-tokens"),
+        "{err}"
+    );
+    let many = vec!["17"; 20_000].join(",");
+    let (ok, _, err) = stvla(&[&base[..], &["--instruction", "x", "--text-ids", &many]].concat());
+    assert!(!ok && err.contains("max_position_embeddings"), "{err}");
+    let small_depth = tmp.path().join("depth_small.png");
+    st_core::io::save_depth_mm(&small_depth, &st_core::DepthMap::filled(16, 16, 1.0)).unwrap();
+    let (ok, _, err) = stvla(&[
+        "model",
+        "act",
+        p(&ck),
+        "--image",
+        p(&ip),
+        "--depth",
+        p(&small_depth),
+        "--instruction",
+        "put carrot on plate",
+    ]);
+    assert!(
+        !ok && err.contains("depth") && err.contains("16x16") && err.contains("64x48"),
+        "{err}"
+    );
     // Without a tokenizer.json and without --text-ids: a clear error.
     std::fs::remove_file(ck.join("tokenizer.json")).unwrap();
     let (ok, _, err) = stvla(&[

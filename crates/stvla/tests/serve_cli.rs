@@ -90,6 +90,88 @@ fn bad_arguments_fail_clearly() {
     assert!(err.contains("/nonexistent/a.json"), "{err}");
 }
 
+#[test]
+fn a_long_prompt_is_refused_and_other_clients_keep_being_served() {
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = tiny_checkpoint(dir.path());
+    let server = start_server(&["--checkpoint", ckpt.to_str().unwrap(), "--traces", "none"]);
+    let url = format!("ws://127.0.0.1:{}", server.port);
+    let obs = |prompt: &str| {
+        let mut o = PolicyObservation::new(Rgb8Image::new(64, 48), prompt);
+        o.depth = Some(st_core::DepthMap::filled(64, 48, 1.0));
+        o
+    };
+    let mut good = RemotePolicy::connect(&url).unwrap();
+    good.infer(&obs("put carrot on plate")).unwrap();
+    // 11 KB and 1 MB prompts (the first crashed the server before): an error reply each.
+    for n in [11 << 10, 1 << 20] {
+        let mut bad = RemotePolicy::connect(&url).unwrap();
+        let err = bad.infer(&obs(&"a".repeat(n))).unwrap_err().to_string();
+        assert!(
+            err.contains("prompt") && err.contains("--max-prompt-tokens"),
+            "{n}: {err}"
+        );
+    }
+    good.infer(&obs("put carrot on plate")).unwrap();
+    // A raised limit lets a 2 KB prompt through (the byte tokenizer: one token per byte), and
+    // the model's own limit (8,192 positions) still refuses 11 KB.
+    drop(server);
+    let server = start_server(&[
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--traces",
+        "none",
+        "--max-prompt-tokens",
+        "20000",
+    ]);
+    let url = format!("ws://127.0.0.1:{}", server.port);
+    let mut p = RemotePolicy::connect(&url).unwrap();
+    p.infer(&obs(&"a".repeat(2 << 10))).unwrap();
+    let err = p
+        .infer(&obs(&"a".repeat(11 << 10)))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("max_position_embeddings"), "{err}");
+    RemotePolicy::connect(&url)
+        .unwrap()
+        .infer(&obs("put carrot on plate"))
+        .unwrap();
+}
+
+#[test]
+fn unusable_limits_are_refused_at_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = tiny_checkpoint(dir.path());
+    let ck = ckpt.to_str().unwrap();
+    for (args, needle) in [
+        (["--max-message-bytes", "0"], "max_message_bytes"),
+        (["--max-connections", "0"], "max_connections"),
+        (["--buffer", "100000"], "buffer"),
+    ] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_stvla"))
+            .args(["serve", "--checkpoint", ck, "--port", "0"])
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+        let status = loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break s;
+            }
+            if std::time::Instant::now() > deadline {
+                let _ = child.kill();
+                panic!("{args:?}: the server started instead of refusing");
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        };
+        let mut err = String::new();
+        std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+        assert!(!status.success() && err.contains(needle), "{args:?}: {err}");
+    }
+}
+
 fn python() -> Option<PathBuf> {
     let py = PathBuf::from(std::env::var("STVLA_PYTHON").unwrap_or_else(|_| "python3".into()));
     let ok = Command::new(&py)

@@ -10,6 +10,8 @@
 //! ([`crate::models::zoedepth`], loaded by `Checkpoint::load_zoedepth`): the depth map is an input
 //! here, so ST-VLA's traced depth can be passed in place of the estimate.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use candle_core::{DType, Module, Result, Tensor, D};
 use candle_nn::{Embedding, VarBuilder};
 
@@ -254,9 +256,23 @@ impl SpatialVla {
         table.index_select(&idx, 0)?.reshape((b, t, d))
     }
 
+    /// Refuses a sequence of `prompt` positions plus `new` generated ones that would run past
+    /// the language model's `max_position_embeddings`.
+    fn check_positions(&self, prompt: usize, new: usize) -> Result<()> {
+        let max = self.cfg.text_config.max_position_embeddings;
+        if prompt + new > max {
+            candle_core::bail!(
+                "input_ids: {prompt} prompt positions + {new} to generate exceed the model's \
+                 max_position_embeddings ({max}); shorten the prompt"
+            );
+        }
+        Ok(())
+    }
+
     /// Full forward pass (no cache): logits [B, T, V] and the image intermediates.
     pub fn forward(&self, inputs: &ModelInputs) -> Result<ForwardOutput> {
         let (_, t) = inputs.input_ids.dims2()?;
+        self.check_positions(t, 0)?;
         let image = self.image_features(
             &inputs.pixel_values,
             inputs.depth.as_ref(),
@@ -286,7 +302,22 @@ impl SpatialVla {
         max_new: usize,
         stop_at_eos: bool,
     ) -> Result<(Vec<Vec<u32>>, Tensor)> {
+        self.generate_greedy_cancellable(inputs, max_new, stop_at_eos, None)
+    }
+
+    /// [`SpatialVla::generate_greedy`] that gives up with an error once `cancel` is set (checked
+    /// after the prompt's forward pass and before each generated token): a server stops the
+    /// inference of a client that left.
+    pub fn generate_greedy_cancellable(
+        &self,
+        inputs: &ModelInputs,
+        max_new: usize,
+        stop_at_eos: bool,
+        cancel: Option<&AtomicBool>,
+    ) -> Result<(Vec<Vec<u32>>, Tensor)> {
+        let cancelled = || cancel.is_some_and(|c| c.load(Ordering::Relaxed));
         let (b, t) = inputs.input_ids.dims2()?;
+        self.check_positions(t, max_new)?;
         let image = self.image_features(
             &inputs.pixel_values,
             inputs.depth.as_ref(),
@@ -310,6 +341,9 @@ impl SpatialVla {
         let mut step_logits = Vec::with_capacity(max_new);
         let mut done = vec![false; b];
         for _ in 0..max_new {
+            if cancelled() {
+                candle_core::bail!("generation cancelled");
+            }
             let logits = lm.logits(&last)?; // [B, 1, V]
             let next = logits.argmax(D::Minus1)?.to_dtype(DType::U32)?; // [B, 1]
             step_logits.push(logits.to_dtype(DType::F32)?);

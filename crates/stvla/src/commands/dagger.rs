@@ -259,12 +259,9 @@ fn learner_args(s: &DaggerSettings, seed: u64) -> anyhow::Result<StVlaArgs> {
         traces: name.parse()?,
         buffer: s.train.buffer,
         trace_window: s.train.trace_window,
-        no_ensemble: false,
-        unnorm_key: None,
         depth: s.train.depth,
         seed,
-        tracker: super::tracker::TrackerArgs::default(),
-        quantize: None,
+        ..StVlaArgs::default()
     })
 }
 

@@ -7,7 +7,6 @@ use std::path::PathBuf;
 use super::eval::{evaluate, print_summary, Setting};
 use super::policy::{default_checkpoint, StVlaArgs};
 use super::sim::env_config;
-use st_policy::TraceInput;
 
 /// The camera size the default checkpoint was trained at.
 const IMAGE: (usize, usize) = (320, 240);
@@ -48,15 +47,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         label: Some("ST-VLA (default checkpoint, traces C/30)".into()),
         policy: policy.display().to_string(),
         stvla: StVlaArgs {
-            traces: TraceInput::C,
-            buffer: 30,
-            trace_window: None,
-            no_ensemble: false,
-            unnorm_key: None,
-            depth: st_policy::DepthSource::Observation,
-            seed: 0,
             tracker: a.tracker.clone(),
-            quantize: None,
+            ..StVlaArgs::default()
         },
         tasks: "all".into(),
         episodes: a.episode.to_string(),

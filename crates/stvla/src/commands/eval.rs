@@ -56,8 +56,9 @@ struct RunArgs {
     /// Seed of the episodes and of the trace sampling.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Episodes run in parallel (one simulator and one policy each).
-    #[arg(long, default_value_t = 1)]
+    /// Episodes run in parallel (one simulator and one policy each), 1 to 256.
+    #[arg(long, default_value_t = 1,
+          value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=256))]
     jobs: usize,
     /// Output folder; an interrupted run started again skips its finished episodes.
     #[arg(long, default_value = "out/eval")]
@@ -144,7 +145,12 @@ pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
     let mut stvla = s.stvla.clone();
     let mut run = serde_json::json!({"policy": source.name(), "seed": s.seed,
         "image": [s.env.width, s.env.height], "layouts": s.env.layouts.to_string()});
-    if let PolicySource::Checkpoint(_) = source {
+    if let PolicySource::Checkpoint(dir) = &source {
+        // Keyed by content, not path: new weights at the same path are a new run.
+        run["checkpoint_digest"] = st_core::digest::folder_digest(dir, |n| {
+            n.ends_with(".safetensors") || n.ends_with(".json")
+        })?
+        .into();
         run["traces"] = stvla.traces.name().into();
         run["buffer"] = stvla.buffer.into();
         if let Some(w) = stvla.trace_window {
@@ -161,12 +167,17 @@ pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
     if let Some(l) = &s.label {
         run["label"] = l.clone().into();
     }
+    anyhow::ensure!(
+        (1..=256).contains(&s.jobs),
+        "jobs {}: expected 1 to 256 parallel episodes",
+        s.jobs
+    );
     let factory = source.factory(&stvla)?;
     let plan = EvalPlan {
         tasks: parse_tasks(&s.tasks)?,
         episodes: parse_episodes(&s.episodes, s.env.layouts)?,
         seed: s.seed,
-        jobs: s.jobs.max(1),
+        jobs: s.jobs,
         video_width: s.video_width,
         env: s.env.clone(),
         needs_images: !matches!(source, PolicySource::Scripted),
@@ -343,6 +354,7 @@ fn sweep(config: &Path) -> anyhow::Result<()> {
                 )
                 .with_context(|| format!("{}: run {} ({})", config.display(), i + 1, r.label))?,
                 quantize: r.quantize.clone(),
+                ..StVlaArgs::default()
             },
             tasks: file.tasks.clone(),
             episodes: file.episodes.clone(),

@@ -92,6 +92,9 @@ enum Command {
         /// checkpoint has no tokenizer.json.
         #[arg(long)]
         text_ids: Option<String>,
+        /// Refuse an instruction of more tokens than this.
+        #[arg(long, default_value_t = st_model::prompt::DEFAULT_MAX_TEXT_TOKENS)]
+        max_prompt_tokens: usize,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -189,6 +192,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             unnorm_key,
             intrinsics_key,
             text_ids,
+            max_prompt_tokens,
             json,
         } => {
             let ckpt = Checkpoint::open(&dir)?;
@@ -205,14 +209,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     .map(|x| x.trim().parse::<u32>())
                     .collect::<Result<Vec<_>, _>>()
                     .with_context(|| format!("--text-ids `{s}`: expected comma-separated ids"))?,
-                None => {
-                    let tok = ckpt.tokenizer()?;
-                    let text = format!("{}\n", instruction.to_lowercase());
-                    tok.encode(text.as_str(), false)
-                        .map_err(|e| anyhow::anyhow!("tokenizer: {e}"))?
-                        .get_ids()
-                        .to_vec()
-                }
+                None => st_model::prompt::instruction_ids(
+                    &ckpt.tokenizer()?,
+                    &instruction,
+                    max_prompt_tokens,
+                )?,
             };
             let model = ckpt.load_model(&LoadOptions::default())?;
             let rgb = st_core::io::load_rgb(&image)?;
@@ -233,6 +234,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 } else {
                     InputMode::Single
                 },
+                cancel: None,
             };
             let out = st_model::act::act(&model, &processor, &req)?;
             if json {

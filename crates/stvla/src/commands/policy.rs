@@ -48,6 +48,27 @@ pub struct StVlaArgs {
     /// measures the success the grid allows.
     #[arg(long, value_name = "CHECKPOINT")]
     pub quantize: Option<PathBuf>,
+    /// Refuse (with an error reply) prompts of more tokens than this.
+    #[arg(long, default_value_t = st_model::prompt::DEFAULT_MAX_TEXT_TOKENS)]
+    pub max_prompt_tokens: usize,
+}
+
+impl Default for StVlaArgs {
+    /// The command-line defaults.
+    fn default() -> Self {
+        Self {
+            traces: TraceInput::C,
+            buffer: 30,
+            trace_window: None,
+            no_ensemble: false,
+            unnorm_key: None,
+            depth: DepthSource::Observation,
+            seed: 0,
+            tracker: super::tracker::TrackerArgs::default(),
+            quantize: None,
+            max_prompt_tokens: st_model::prompt::DEFAULT_MAX_TEXT_TOKENS,
+        }
+    }
 }
 
 fn parse_traces(s: &str) -> Result<TraceInput, String> {
@@ -66,12 +87,16 @@ impl StVlaArgs {
             traces: self.traces,
             ensemble: !self.no_ensemble,
             unnorm_key: self.unnorm_key.clone(),
+            max_prompt_tokens: self.max_prompt_tokens,
             ..StVlaConfig::default()
         };
         cfg.pipeline.buffer = self.buffer;
         cfg.pipeline.select.window = self.trace_window;
         cfg.pipeline.select.seed = self.seed;
         cfg.tracker = self.tracker.cotracker()?;
+        if cfg.traces != TraceInput::None {
+            cfg.pipeline.validate()?;
+        }
         Ok(cfg)
     }
 }

@@ -3,7 +3,9 @@
 use std::path::PathBuf;
 
 use anyhow::bail;
-use st_serve::server::{run_until_ctrl_c, ServerConfig, DEFAULT_MAX_MESSAGE_BYTES};
+use st_serve::server::{
+    run_until_ctrl_c, ServerConfig, DEFAULT_MAX_CONNECTIONS, DEFAULT_MAX_MESSAGE_BYTES,
+};
 
 use super::policy::{PolicySource, StVlaArgs};
 
@@ -52,9 +54,17 @@ pub struct Args {
     /// Port to listen on (0 picks a free one; the address is printed).
     #[arg(long, default_value_t = 8000)]
     pub port: u16,
-    /// Largest accepted request in bytes; a larger frame closes that connection.
+    /// Largest accepted request in bytes; a larger one closes that connection with code 1009.
     #[arg(long, default_value_t = DEFAULT_MAX_MESSAGE_BYTES)]
     pub max_message_bytes: usize,
+    /// Open connections beyond this are answered HTTP 503 (each holds its own policy state).
+    #[arg(long, default_value_t = DEFAULT_MAX_CONNECTIONS)]
+    pub max_connections: usize,
+    /// A browser origin (e.g. http://lab-pc:3000) allowed to connect besides pages of the
+    /// server's own host; repeatable; `*` allows any page. Clients that are not browsers send
+    /// no Origin and are always accepted.
+    #[arg(long = "allow-origin", value_name = "ORIGIN")]
+    pub allow_origins: Vec<String>,
 }
 
 /// Runs `stvla serve`.
@@ -73,11 +83,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         (None, None) => bail!("name what to serve: --checkpoint DIR or --policy scripted|replay"),
     };
-    let factory = source.factory(&args.stvla)?;
     let cfg = ServerConfig {
         max_message_bytes: args.max_message_bytes,
+        max_connections: args.max_connections,
+        allowed_origins: args.allow_origins.clone(),
         log: true,
     };
+    cfg.validate()?;
+    let factory = source.factory(&args.stvla)?;
     run_until_ctrl_c(&args.host, args.port, factory, cfg)?;
     Ok(())
 }

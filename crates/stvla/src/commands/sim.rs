@@ -217,8 +217,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
-/// Parses `A..B` (end exclusive) or `a,b,c`, every id an episode of `layouts` (`0..24` on
-/// canonical layouts).
+/// The most episodes one `--episodes` selection may name.
+const MAX_EPISODES: usize = 100_000;
+
+/// Parses `A..B` (end exclusive) or `a,b,c` (no id twice; at most [`MAX_EPISODES`]), every id
+/// an episode of `layouts` (`0..24` on canonical layouts).
 pub(crate) fn parse_episodes(s: &str, layouts: LayoutSet) -> anyhow::Result<Vec<usize>> {
     let ids: Vec<usize> = if let Some((a, b)) = s.split_once("..") {
         let a: usize = a
@@ -229,6 +232,12 @@ pub(crate) fn parse_episodes(s: &str, layouts: LayoutSet) -> anyhow::Result<Vec<
             .trim()
             .parse()
             .with_context(|| format!("--episodes {s:?}: bad end"))?;
+        if b.saturating_sub(a) > MAX_EPISODES {
+            anyhow::bail!(
+                "--episodes {s:?} selects {} episodes; at most {MAX_EPISODES} per run (split it)",
+                b - a
+            );
+        }
         (a..b).collect()
     } else {
         s.split(',')
@@ -241,6 +250,10 @@ pub(crate) fn parse_episodes(s: &str, layouts: LayoutSet) -> anyhow::Result<Vec<
     };
     if ids.is_empty() {
         anyhow::bail!("--episodes {s:?} selects no episode");
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    if let Some(dup) = ids.iter().find(|&&id| !seen.insert(id)) {
+        anyhow::bail!("--episodes {s:?} names episode {dup} more than once");
     }
     for &id in &ids {
         layouts.check_episode(id)?;

@@ -43,11 +43,13 @@ pub struct Args {
     /// exact depth) instead of --frames.
     #[arg(long)]
     pub demo: bool,
-    /// Demo frame size (square), pixels.
-    #[arg(long, default_value_t = 256, value_name = "PX")]
+    /// Demo frame size (square), pixels (16 to 4096).
+    #[arg(long, default_value_t = 256, value_name = "PX",
+          value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(16..=4096))]
     pub demo_size: usize,
-    /// Demo length, frames.
-    #[arg(long, default_value_t = 40, value_name = "N")]
+    /// Demo length, frames (2 to 1000).
+    #[arg(long, default_value_t = 40, value_name = "N",
+          value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(2..=1000))]
     pub demo_frames: usize,
     /// Output folder.
     #[arg(long, default_value = "out/trace", value_name = "DIR")]

@@ -31,6 +31,10 @@ enum Command {
         /// Stop (after writing a checkpoint) once this many optimizer steps are done in total.
         #[arg(long)]
         stop_after: Option<u64>,
+        /// Resume from this checkpoint (a name under RUN/checkpoints/, e.g. step-00000500)
+        /// instead of the latest.
+        #[arg(long, value_name = "CHECKPOINT")]
+        from: Option<String>,
     },
     /// Write a trained run as an HF-layout checkpoint directory (LoRA merged) that `stvla model`
     /// and `stvla serve` load.
@@ -312,15 +316,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             run,
             no_progress,
             stop_after,
+            from,
         }) => {
             if super::dagger::is_dagger_run(&run) {
                 ensure!(
-                    stop_after.is_none(),
-                    "--stop-after applies to one training; a DAgger run stops between stages"
+                    stop_after.is_none() && from.is_none(),
+                    "--stop-after and --from apply to one training; a DAgger run stops between \
+                     stages (resume a round's training as its own run)"
                 );
                 return super::dagger::resume(&run, !no_progress);
             }
-            let mut t = Trainer::resume(&run)?;
+            let mut t = Trainer::resume_from(&run, from.as_deref())?;
             let s = t.train(RunOptions {
                 progress: !no_progress,
                 stop_after,
