@@ -72,24 +72,39 @@ mod tests {
     use super::*;
 
     #[test]
-    fn weights_match_the_spec() {
+    fn weights_and_chunk_entries_match_the_spec() {
         let mut e = ChunkEnsembler::spatialvla();
-        // Chunks whose entries are one-hot on dim = age, so the output is the weight vector.
-        for step in 0..4 {
-            let mut chunk = vec![[0f64; 7]; 4];
-            for (i, a) in chunk.iter_mut().enumerate() {
-                let _ = i;
-                a[step] = 1.0;
+        // The chunk predicted at step s holds 1 + i in dim s of its entry i (zeros elsewhere):
+        // the output's dim s is that chunk's weight times 1 + the entry it was taken from.
+        let chunk_at = |s: usize| -> Vec<[f64; 7]> {
+            (0..4)
+                .map(|i| {
+                    let mut a = [0f64; 7];
+                    a[s] = 1.0 + i as f64;
+                    a
+                })
+                .collect()
+        };
+        let w = |k: usize, n: usize| {
+            let ws: Vec<f64> = (0..n).map(|j| (0.8 * j as f64).exp()).collect();
+            ws[k] / ws.iter().sum::<f64>()
+        };
+        for step in 0..6 {
+            let out = e.step(&chunk_at(step % 7)).unwrap();
+            let n = (step + 1).min(4);
+            for (k, s) in (step + 1 - n..=step).enumerate() {
+                // Stored chunk k (0 = oldest) was predicted at step s: its entry step - s is now.
+                let want = w(k, n) * (1.0 + (step - s) as f64);
+                assert!(
+                    (out[s % 7] - want).abs() < 1e-12,
+                    "step {step}: dim {s}: {out:?}"
+                );
             }
-            let out = e.step(&chunk).unwrap();
-            if step == 3 {
-                // newest (dim 3) .. oldest (dim 0)
-                let w = [out[3], out[2], out[1], out[0]];
-                let expect = [0.574, 0.258, 0.116, 0.052];
-                for (a, b) in w.iter().zip(expect) {
-                    assert!((a - b).abs() < 2e-3, "{w:?}");
-                }
-            }
+        }
+        // SpatialVLA's weights, newest to oldest.
+        let full: Vec<f64> = (0..4).rev().map(|k| w(k, 4)).collect();
+        for (a, b) in full.iter().zip([0.574, 0.258, 0.116, 0.052]) {
+            assert!((a - b).abs() < 2e-3, "{full:?}");
         }
         assert!(e.step(&[[0.0; 7]; 2]).is_err());
     }

@@ -93,11 +93,18 @@ pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> Result<f32> {
             b.dims()
         );
     }
-    (a.to_dtype(DType::F32)? - b.to_dtype(DType::F32)?)?
-        .abs()?
+    let d: Vec<f32> = (a.to_dtype(DType::F32)? - b.to_dtype(DType::F32)?)?
         .flatten_all()?
-        .max(0)?
-        .to_scalar::<f32>()
+        .to_vec1()?;
+    // A NaN anywhere (in either input) is an infinite difference: a comparison built on this
+    // must fail on it, where candle's `max` would skip NaNs after the first element.
+    Ok(d.iter().fold(0.0f32, |m, v| {
+        if v.is_nan() {
+            f32::INFINITY
+        } else {
+            m.max(v.abs())
+        }
+    }))
 }
 
 #[cfg(test)]
@@ -107,6 +114,21 @@ mod tests {
 
     fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
         max_abs_diff(a, b).unwrap()
+    }
+
+    #[test]
+    fn a_nan_anywhere_is_an_infinite_difference() {
+        let d = Device::Cpu;
+        let a = Tensor::new(&[1.0f32, 2.0, 3.0, 4.0], &d).unwrap();
+        for i in 0..4 {
+            let mut v = vec![1.0f32, 2.0, 3.0, 4.0];
+            v[i] = f32::NAN;
+            let b = Tensor::new(v.as_slice(), &d).unwrap();
+            assert_eq!(max_diff(&a, &b), f32::INFINITY, "NaN at {i}");
+            assert_eq!(max_diff(&b, &a), f32::INFINITY, "NaN at {i}");
+        }
+        let b = Tensor::new(&[1.0f32, 2.5, 3.0, 3.0], &d).unwrap();
+        assert_eq!(max_diff(&a, &b), 1.0);
     }
 
     #[test]

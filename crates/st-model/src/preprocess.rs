@@ -49,22 +49,105 @@ pub fn resize_area(src: &[f32], w: usize, h: usize, ow: usize, oh: usize) -> Vec
     out
 }
 
-/// RGB image -> `pixel_values` [1, 3, size, size] in [0, 1].
+/// One term of OpenCV's area resize along an axis: output cell `di` takes `alpha` of source
+/// cell `si` (`computeResizeAreaTab`: partial cells under 1e-3 are dropped, weights in f32).
+struct AreaTap {
+    di: usize,
+    si: usize,
+    alpha: f32,
+}
+
+/// OpenCV's `computeResizeAreaTab` for `ssize` -> `dsize` (`dsize <= ssize`).
+fn cv_area_taps(ssize: usize, dsize: usize) -> Vec<AreaTap> {
+    let scale = ssize as f64 / dsize as f64;
+    let mut taps = Vec::new();
+    for dx in 0..dsize {
+        let fsx1 = dx as f64 * scale;
+        let fsx2 = fsx1 + scale;
+        let cell = scale.min(ssize as f64 - fsx1);
+        let sx2 = (fsx2.floor() as usize).min(ssize - 1);
+        let sx1 = (fsx1.ceil() as usize).min(sx2);
+        if sx1 as f64 - fsx1 > 1e-3 {
+            taps.push(AreaTap {
+                di: dx,
+                si: sx1 - 1,
+                alpha: ((sx1 as f64 - fsx1) / cell) as f32,
+            });
+        }
+        for sx in sx1..sx2 {
+            taps.push(AreaTap {
+                di: dx,
+                si: sx,
+                alpha: (1.0 / cell) as f32,
+            });
+        }
+        if fsx2 - sx2 as f64 > 1e-3 {
+            taps.push(AreaTap {
+                di: dx,
+                si: sx2,
+                alpha: ((fsx2 - sx2 as f64).min(1.0).min(cell) / cell) as f32,
+            });
+        }
+    }
+    taps
+}
+
+/// Area-downsizes one 8-bit plane as `cv2.resize(..., interpolation=cv2.INTER_AREA)` does for a
+/// non-integer factor, to the bit: f32 sums in OpenCV's order (`ResizeArea_Invoker`), rounded
+/// half to even. Upsizing or an integer factor uses the exact [`resize_area`], rounded.
+fn resize_area_u8(src: &[u8], w: usize, h: usize, ow: usize, oh: usize) -> Vec<u8> {
+    let to_u8 = |v: f32| v.round_ties_even().clamp(0.0, 255.0) as u8;
+    let integer = w.is_multiple_of(ow) && h.is_multiple_of(oh);
+    if ow > w || oh > h || integer {
+        let plane: Vec<f32> = src.iter().map(|&v| f32::from(v)).collect();
+        return resize_area(&plane, w, h, ow, oh)
+            .into_iter()
+            .map(to_u8)
+            .collect();
+    }
+    let (xtab, ytab) = (cv_area_taps(w, ow), cv_area_taps(h, oh));
+    let mut out = vec![0u8; ow * oh];
+    let mut sum = vec![0f32; ow];
+    let mut buf = vec![0f32; ow];
+    let mut prev_dy = ytab.first().map_or(0, |t| t.di);
+    for t in &ytab {
+        buf.fill(0.0);
+        let row = &src[t.si * w..(t.si + 1) * w];
+        for x in &xtab {
+            buf[x.di] += f32::from(row[x.si]) * x.alpha;
+        }
+        if t.di != prev_dy {
+            for (o, s) in out[prev_dy * ow..(prev_dy + 1) * ow].iter_mut().zip(&sum) {
+                *o = to_u8(*s);
+            }
+            for (s, b) in sum.iter_mut().zip(&buf) {
+                *s = t.alpha * b;
+            }
+            prev_dy = t.di;
+        } else {
+            for (s, b) in sum.iter_mut().zip(&buf) {
+                *s += t.alpha * b;
+            }
+        }
+    }
+    for (o, s) in out[prev_dy * ow..(prev_dy + 1) * ow].iter_mut().zip(&sum) {
+        *o = to_u8(*s);
+    }
+    out
+}
+
+/// RGB image -> `pixel_values` [1, 3, size, size] in [0, 1]: area-resized to whole 8-bit levels
+/// exactly as `cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)` gives them to
+/// SpatialVLA's processor in SimplerEnv's evaluation, then divided by 255.
 pub fn rgb_to_pixels(img: &Rgb8Image, size: usize, dev: &Device) -> Result<Tensor> {
     let (w, h) = (img.width, img.height);
     let mut planes = Vec::with_capacity(3 * size * size);
     for c in 0..3 {
-        let plane: Vec<f32> = img
-            .data
-            .iter()
-            .skip(c)
-            .step_by(3)
-            .map(|&v| f32::from(v))
-            .collect();
+        let plane: Vec<u8> = img.data.iter().skip(c).step_by(3).copied().collect();
         planes.extend(
-            resize_area(&plane, w, h, size, size)
+            resize_area_u8(&plane, w, h, size, size)
                 .into_iter()
-                .map(|v| v / 255.0),
+                .map(|v| f32::from(v) / 255.0),
         );
     }
     Ok(Tensor::from_vec(planes, (1, 3, size, size), dev)?)

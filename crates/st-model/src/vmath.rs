@@ -183,9 +183,8 @@ mod tests {
             ("gelu_erf", gelu_erf, Tensor::gelu_erf),
         ];
         for (name, ours, theirs) in pairs {
-            let d = (ours(&x).unwrap() - theirs(&x).unwrap()).unwrap();
-            let d = d.abs().unwrap().max(0).unwrap();
-            assert!(d.to_scalar::<f32>().unwrap() < 2e-5, "{name}");
+            let d = crate::ops::max_abs_diff(&ours(&x).unwrap(), &theirs(&x).unwrap()).unwrap();
+            assert!(d < 2e-5, "{name}");
             // Gradients: the same formula as candle's.
             let v = Var::from_tensor(&x).unwrap();
             let grads = |f: Op| {
@@ -199,8 +198,8 @@ mod tests {
             let (g_ours, g_theirs) = (grads(ours), grads(theirs));
             let a = g_ours.get(&v).unwrap();
             let b = g_theirs.get(&v).unwrap();
-            let d = (a - b).unwrap().abs().unwrap().max(0).unwrap();
-            assert!(d.to_scalar::<f32>().unwrap() < 1e-6, "grad of {name}");
+            let d = crate::ops::max_abs_diff(a, b).unwrap();
+            assert!(d < 1e-6, "grad of {name}");
         }
     }
 }

@@ -93,7 +93,10 @@ fn replayed_reference_rollouts_track_the_tcp_and_the_success() {
                 let rq = r["qpos"].as_array().unwrap();
                 let worst = (0..6)
                     .map(|k| (s.qpos[k] - rq[k].as_f64().unwrap()).abs())
-                    .fold(0.0, f64::max);
+                    .fold(
+                        0.0,
+                        |m: f64, e| if e.is_nan() { f64::INFINITY } else { m.max(e) },
+                    );
                 joint_errs.push(worst);
                 let rt: Vec<f64> = r["tcp_base"]
                     .as_array()

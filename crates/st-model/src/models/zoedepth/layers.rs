@@ -266,13 +266,7 @@ mod tests {
             let ours = conv3x3_same(&x, &k).unwrap();
             let theirs = x.conv2d(&k, 1, 1, 1, 1).unwrap();
             assert_eq!(ours.dims(), theirs.dims());
-            let err = (ours - theirs)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .flatten_all()
-                .unwrap();
-            let err = err.max(0).unwrap().to_scalar::<f32>().unwrap();
+            let err = crate::ops::max_abs_diff(&ours, &theirs).unwrap();
             assert!(err < 1e-4, "{b}x{c}x{h}x{w} -> {cout}: {err}");
         }
     }
