@@ -2,8 +2,9 @@
 //! and benchmarks.
 //!
 //! A test calls [`shared_data`] with a path below `shared/data`; when the folder is absent it
-//! prints why and returns `None` so the test can skip, unless `STVLA_REQUIRE_SHARED=1` is set (CI),
-//! in which case it panics. `STVLA_SHARED` overrides where `shared/` is.
+//! prints `SKIPPED <test>: ...` where `cargo test` shows it ([`skip`]) and returns `None` so the
+//! test can skip, unless `STVLA_REQUIRE_SHARED=1` is set (CI), in which case it panics.
+//! `STVLA_SHARED` overrides where `shared/` is.
 
 use std::path::PathBuf;
 
@@ -49,6 +50,28 @@ fn existing_or_skip(p: PathBuf) -> Option<PathBuf> {
         "STVLA_REQUIRE_SHARED=1 but the shared path {} is missing",
         p.display()
     );
-    eprintln!("skipping: shared path {} is absent", p.display());
+    skip(&format!("shared path {} is absent", p.display()));
     None
+}
+
+/// `shared/spec/<rel>` when it exists, with the same skip/require rule as [`shared_data`].
+#[must_use]
+pub fn shared_spec(rel: &str) -> Option<PathBuf> {
+    existing_or_skip(shared_root().join("spec").join(rel))
+}
+
+/// Says, where the person running `cargo test` sees it, that the current test checks nothing
+/// and why: `SKIPPED <test>: <reason>`. Cargo has no skipped state and captures a passing test's
+/// output (`eprintln!` and `std::io::stderr` alike), so this writes to `/dev/stderr` directly,
+/// falling back to `eprintln!` where that cannot be opened.
+pub fn skip(reason: &str) {
+    use std::io::Write;
+    let name = std::thread::current().name().unwrap_or("a test").to_owned();
+    let line = format!("SKIPPED {name}: {reason}");
+    match std::fs::OpenOptions::new().append(true).open("/dev/stderr") {
+        Ok(mut f) => {
+            let _ = writeln!(f, "{line}");
+        }
+        Err(_) => eprintln!("{line}"),
+    }
 }

@@ -161,16 +161,78 @@ impl TfdsDataset {
         shards.sort();
         let of = shards[0].1;
         let expected_shards = shards.iter().all(|s| s.1 == of).then_some(of);
-        Ok(Self {
+        let ds = Self {
             dir,
             name,
             version,
             splits,
             features,
-            shards: shards.into_iter().map(|s| s.2).collect(),
+            shards: shards.iter().map(|s| s.2.clone()).collect(),
             split: split.to_string(),
             expected_shards,
-        })
+        };
+        let numbers: Vec<usize> = shards.iter().map(|s| s.0).collect();
+        ds.check_complete(&numbers)?;
+        Ok(ds)
+    }
+
+    /// Refuses a split whose shards do not match what their names and `dataset_info.json`
+    /// declare: shard numbers missing from `0..M`, a shard count other than `dataset_info.json`'s,
+    /// or an empty shard file (so a partial copy is not read as a smaller dataset).
+    fn check_complete(&self, numbers: &[usize]) -> Result<()> {
+        let err = |message: String| DataError::Dataset {
+            path: self.dir.clone(),
+            message,
+        };
+        let shard_name = |i: usize, of: usize| {
+            format!("{}-{}.tfrecord-{i:05}-of-{of:05}", self.name, self.split)
+        };
+        let Some(of) = self.expected_shards else {
+            return Err(err(format!(
+                "the shard files of split `{}` disagree on their count (-of-MMMMM)",
+                self.split
+            )));
+        };
+        let missing: Vec<String> = (0..of)
+            .filter(|i| !numbers.contains(i))
+            .map(|i| shard_name(i, of))
+            .collect();
+        if !missing.is_empty() {
+            return Err(err(format!(
+                "{} of the {of} shards of split `{}` are missing: {}",
+                missing.len(),
+                self.split,
+                missing.join(", ")
+            )));
+        }
+        let declared = self.splits.iter().find(|s| s.name == self.split);
+        if let Some(info) = declared {
+            if !info.shard_lengths.is_empty() && info.shard_lengths.len() != of {
+                return Err(err(format!(
+                    "dataset_info.json lists {} shards of split `{}`, the files {of}",
+                    info.shard_lengths.len(),
+                    self.split
+                )));
+            }
+        }
+        for (k, path) in self.shards.iter().enumerate() {
+            let len = std::fs::metadata(path)
+                .map_err(|e| DataError::io(path, e))?
+                .len();
+            let want = declared.and_then(|s| s.shard_lengths.get(k)).copied();
+            if len == 0 && want != Some(0) {
+                return Err(DataError::Dataset {
+                    path: path.clone(),
+                    message: format!(
+                        "the shard is empty (0 bytes){}",
+                        want.map_or(String::new(), |n| format!(
+                            "; dataset_info.json says it holds {n} episodes"
+                        ))
+                    ),
+                });
+            }
+        }
+        Ok(())
     }
 
     fn single_shard(path: &Path) -> Result<Self> {
@@ -178,7 +240,9 @@ impl TfdsDataset {
             .file_name()
             .map(|f| f.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let (name, split) = parse_shard_name(&file)
+        let parsed = parse_shard_name(&file);
+        let (name, split) = parsed
+            .clone()
             .map(|(n, s, _, _)| (n, s))
             .unwrap_or_default();
         let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
@@ -194,7 +258,13 @@ impl TfdsDataset {
         };
         let info = dir.join("dataset_info.json");
         if info.is_file() {
-            let (_, v, s) = read_dataset_info(&info)?;
+            let (_, v, mut s) = read_dataset_info(&info)?;
+            // One shard of the split: it declares only its own length.
+            if let Some((_, sp, i, _)) = &parsed {
+                for info in s.iter_mut().filter(|x| &x.name == sp) {
+                    info.shard_lengths = info.shard_lengths.get(*i).copied().into_iter().collect();
+                }
+            }
             ds.version = v;
             ds.splits = s;
         }
@@ -360,12 +430,28 @@ mod tests {
     #[test]
     fn missing_split_named() {
         let dir = tempfile::tempdir().unwrap();
-        std::fs::write(dir.path().join("x-train.tfrecord-00000-of-00001"), b"").unwrap();
+        let shard = dir.path().join("x-train.tfrecord-00000-of-00001");
+        std::fs::write(&shard, b"x").unwrap();
         let e = TfdsDataset::open(dir.path(), "val")
             .unwrap_err()
             .to_string();
         assert!(e.contains("split `val`"), "{e}");
         let ds = TfdsDataset::open(dir.path(), "train").unwrap();
         assert_eq!((ds.name.as_str(), ds.shards.len()), ("x", 1));
+        // Incomplete splits are refused: an empty shard, a shard number missing from 0..M.
+        std::fs::write(&shard, b"").unwrap();
+        let e = TfdsDataset::open(dir.path(), "train")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("empty"), "{e}");
+        std::fs::remove_file(&shard).unwrap();
+        std::fs::write(dir.path().join("x-train.tfrecord-00001-of-00003"), b"x").unwrap();
+        let e = TfdsDataset::open(dir.path(), "train")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("2 of the 3 shards") && e.contains("x-train.tfrecord-00002-of-00003"),
+            "{e}"
+        );
     }
 }

@@ -450,7 +450,10 @@ impl Iterator for RldsReader {
 /// Reads every episode of `dataset`, calling `f(position, episode)` for each good one in order
 /// (`position` counts good episodes from 0) until `f` returns `false`. A bad record stops the run
 /// with its error, or, with `skip_corrupt`, is counted and passed over; other errors (I/O, and
-/// errors from `f`) always stop it. Returns the number of records skipped.
+/// errors from `f`) always stop it. Returns the number of episodes skipped or lost: the records
+/// skipped, or, when a whole read ends with fewer episodes than `dataset_info.json` declares
+/// (a bad record header hides the rest of its shard), the declared count minus those read.
+/// Without `skip_corrupt` such a shortfall is an error.
 pub fn for_each_episode(
     dataset: &TfdsDataset,
     opts: &RldsOptions,
@@ -458,20 +461,30 @@ pub fn for_each_episode(
     mut f: impl FnMut(usize, RldsEpisode) -> Result<bool>,
 ) -> Result<u64> {
     let mut skipped = 0;
-    let mut pos = 0;
+    let mut pos = 0u64;
     for item in RldsReader::new(dataset, opts.clone()) {
         match item {
             Ok(ep) => {
                 pos += 1;
-                if !f(pos - 1, ep)? {
-                    break;
+                if !f(pos as usize - 1, ep)? {
+                    return Ok(skipped);
                 }
             }
             Err(e) if skip_corrupt && e.is_record_fault() => skipped += 1,
             Err(e) => return Err(e),
         }
     }
-    Ok(skipped)
+    match dataset.expected_episodes() {
+        Some(want) if pos < want && !skip_corrupt => Err(DataError::Dataset {
+            path: dataset.dir.clone(),
+            message: format!(
+                "dataset_info.json declares {want} episodes of split `{}`, the shards hold {pos}",
+                dataset.split
+            ),
+        }),
+        Some(want) if pos < want => Ok(skipped.max(want - pos)),
+        _ => Ok(skipped),
+    }
 }
 
 /// Writes the episodes of `dataset` whose position passes `keep` into `store`, at most `limit`

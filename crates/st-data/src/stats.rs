@@ -195,12 +195,7 @@ mod tests {
 
     #[test]
     fn reads_spatialvla_excerpt_shape() {
-        let Some(p) = st_core::shared::shared_root()
-            .join("spec/spatialvla_processor_excerpt.json")
-            .exists()
-            .then(|| st_core::shared::shared_root().join("spec/spatialvla_processor_excerpt.json"))
-        else {
-            eprintln!("skipping: spec excerpt absent");
+        let Some(p) = st_core::shared::shared_spec("spatialvla_processor_excerpt.json") else {
             return;
         };
         let v: serde_json::Value = serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap();

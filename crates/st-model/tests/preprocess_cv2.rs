@@ -46,10 +46,10 @@ fn python_with_cv2() -> Option<PathBuf> {
         "STVLA_REQUIRE_PYTHON=1 but {} cannot import cv2 (pip install opencv-python-headless)",
         py.display()
     );
-    eprintln!(
-        "skipping: {} lacks opencv (pip install opencv-python-headless)",
+    st_core::shared::skip(&format!(
+        "{} lacks opencv (pip install opencv-python-headless)",
         py.display()
-    );
+    ));
     None
 }
 

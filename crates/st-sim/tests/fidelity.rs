@@ -39,20 +39,20 @@ fn first_frames_match_the_reference_masks_and_depth() {
         return;
     };
     let mut failures = Vec::new();
+    let mut all_ious = Vec::new();
     for task in Task::ALL {
-        let mut ious = Vec::new();
         for ep in 0..12usize {
             let dir = root.join(task.simpler_name()).join(format!("ep{ep:02}"));
             let obs = env.reset(task, ep, 0).unwrap();
             for l in [2u8, 3] {
                 let (iou, derr) = compare(&obs, &dir, l);
-                ious.push(iou);
+                all_ious.push(iou);
                 eprintln!(
                     "{} ep{ep} label {l}: IoU {iou:.3} median depth err {:.4} m",
                     task.alias(),
                     derr
                 );
-                if iou < 0.8 || derr.is_nan() || derr > 0.01 {
+                if iou < 0.86 || derr.is_nan() || derr > 0.003 {
                     failures.push(format!(
                         "{} ep{ep} label {l}: IoU {iou:.3} depth {derr:.4}",
                         task.alias()
@@ -62,8 +62,16 @@ fn first_frames_match_the_reference_masks_and_depth() {
         }
     }
     // Every source and target mask of the 12 reference episodes of each task must match
-    // (eggplant ep2 and ep3 roll over in the settle as the reference's do).
+    // (eggplant ep2 and ep3 roll over in the settle as the reference's do). The bars sit just
+    // below what is measured (2026-12-22: IoU 0.884-1.0, mean 0.979 over the 96 masks; median
+    // depth error at most 1.7 mm), so a regression of a few masks fails.
     assert!(failures.is_empty(), "{failures:?}");
+    let mean = all_ious.iter().sum::<f64>() / all_ious.len() as f64;
+    assert!(
+        mean >= 0.97,
+        "mean IoU {mean:.3} over {} masks",
+        all_ious.len()
+    );
 }
 
 #[test]
@@ -137,10 +145,10 @@ fn replayed_reference_rollouts_track_the_tcp_and_the_success() {
         agree_all += agree;
         n_all += n;
     }
-    // The bar: the reference's final success reproduced in at least 80 % of rollouts
-    // (all 48 are, 2026-12-21).
-    assert!(
-        5 * agree_all >= 4 * n_all,
+    // The reference's final success is reproduced in every one of the 48 rollouts (measured
+    // 2026-12-21 and since): one that flips is a regression.
+    assert_eq!(
+        agree_all, n_all,
         "final success reproduced in {agree_all} of {n_all} rollouts"
     );
 }

@@ -93,13 +93,13 @@ impl SpatialTracesConfig {
     pub fn validate(&self) -> Result<()> {
         if !(2..=MAX_BUFFER).contains(&self.buffer) {
             return Err(TraceError::Invalid(format!(
-                "spatial traces: buffer must hold 2 to {MAX_BUFFER} frames, got {}",
+                "buffer must hold 2 to {MAX_BUFFER} frames, got {}",
                 self.buffer
             )));
         }
         if !(1..=MAX_GRID_SIZE).contains(&self.grid_size) {
             return Err(TraceError::Invalid(format!(
-                "spatial traces: grid_size must be 1 to {MAX_GRID_SIZE} (points per side), got {}",
+                "grid_size must be 1 to {MAX_GRID_SIZE} (points per side), got {}",
                 self.grid_size
             )));
         }

@@ -188,7 +188,7 @@ fn python_with_torch() -> bool {
 #[test]
 fn convert_cotracker_round_trips_a_pth() {
     if !python_with_torch() {
-        eprintln!("skipping: python3 with torch and safetensors is not available");
+        st_core::shared::skip("python3 with torch and safetensors is not available");
         return;
     }
     let tmp = tempfile::tempdir().unwrap();

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 use st_data::example::{feature, Example};
-use st_data::tfrecord::{encode_record, TfRecordReader};
+use st_data::tfrecord::{encode_record, masked_crc, TfRecordReader};
 
 const SHARD: &str = "bridge_dataset-train.tfrecord-00000-of-00001";
 
@@ -33,6 +33,18 @@ fn copy_with(src: &Path, edit: impl FnOnce(Vec<u8>) -> Vec<u8>) -> tempfile::Tem
     let bytes = std::fs::read(src.join(SHARD)).unwrap();
     std::fs::write(dir.path().join(SHARD), edit(bytes)).unwrap();
     dir
+}
+
+/// Rewrites the train split's `shardLengths` in `dir/dataset_info.json`.
+fn set_train_shard_lengths(dir: &Path, lengths: &[&str]) {
+    let path = dir.join("dataset_info.json");
+    let mut v: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    for split in v["splits"].as_array_mut().unwrap() {
+        if split["name"] == "train" {
+            split["shardLengths"] = serde_json::json!(lengths);
+        }
+    }
+    std::fs::write(&path, v.to_string()).unwrap();
 }
 
 fn offsets(src: &Path) -> Vec<(u64, usize)> {
@@ -91,7 +103,7 @@ fn info_matches_tensorflow() {
     let (ok, text, _) = stvla(&["data", "info", p(&src)]);
     assert!(ok);
     assert!(text.contains("put carrot on plate"));
-    assert!(text.contains("total: 25 episodes, 250 steps, 0 skipped records"));
+    assert!(text.contains("total: 25 episodes, 250 steps, 0 episodes skipped or lost"));
 }
 
 #[test]
@@ -147,6 +159,44 @@ fn truncated_file_named_and_skipped() {
 }
 
 #[test]
+fn partial_datasets_are_refused_or_counted() {
+    let Some(src) = dataset() else { return };
+    // dataset_info.json declares two shards (12 + 13 episodes); only the first is here.
+    let dir = copy_with(&src, |b| b);
+    let two = SHARD.replace("-of-00001", "-of-00002");
+    std::fs::rename(dir.path().join(SHARD), dir.path().join(&two)).unwrap();
+    set_train_shard_lengths(dir.path(), &["12", "13"]);
+    let (ok, _, err) = stvla(&["data", "info", p(dir.path())]);
+    let missing = SHARD.replace("00000-of-00001", "00001-of-00002");
+    assert!(
+        !ok && err.contains(&missing) && err.contains("missing"),
+        "{err}"
+    );
+    // An empty shard file.
+    let dir = copy_with(&src, |_| Vec::new());
+    let (ok, _, err) = stvla(&["data", "info", p(dir.path()), "--skip-corrupt"]);
+    assert!(
+        !ok && err.contains(SHARD) && err.contains("empty") && err.contains("25"),
+        "{err}"
+    );
+    // Record 2's header claims 2^40 bytes (with a valid header CRC): the rest of the shard is
+    // unreadable, so 23 episodes are lost, not "1 skipped record".
+    let (off, _) = offsets(&src)[2];
+    let dir = copy_with(&src, |mut b| {
+        let o = off as usize;
+        let len = (1u64 << 40).to_le_bytes();
+        b[o..o + 8].copy_from_slice(&len);
+        b[o + 8..o + 12].copy_from_slice(&masked_crc(&len).to_le_bytes());
+        b
+    });
+    let v = info_json(dir.path(), &["--skip-corrupt"]);
+    assert_eq!(v["total_episodes"], 2);
+    assert_eq!(v["skipped_records"], 23);
+    let (ok, _, err) = stvla(&["data", "info", p(dir.path())]);
+    assert!(!ok && err.contains("record 2"), "{err}");
+}
+
+#[test]
 fn protobuf_and_jpeg_faults_named() {
     let Some(src) = dataset() else { return };
     let first = TfRecordReader::open(src.join(SHARD))
@@ -172,6 +222,7 @@ fn protobuf_and_jpeg_faults_named() {
         b.extend(encode_record(&ex.to_bytes()));
         b
     });
+    set_train_shard_lengths(dir.path(), &["3"]);
     let (ok, _, err) = stvla(&["data", "info", p(dir.path())]);
     assert!(
         !ok && err.contains("record 1") && err.contains("protobuf"),
@@ -228,6 +279,18 @@ fn stats_match_numpy() {
     assert!(ok);
     let r: Value = serde_json::from_slice(&std::fs::read(&raw).unwrap()).unwrap();
     assert_eq!(r["r"]["num_transitions"], 250);
+    // An existing output is kept unless --force.
+    let before = std::fs::read(&out).unwrap();
+    let again = ["data", "stats", p(&src), "--raw", "--out", p(&out)];
+    let (ok, _, err) = stvla(&again);
+    assert!(
+        !ok && err.contains("--force") && err.contains("stats.json"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&out).unwrap(), before);
+    let (ok, _, err) = stvla(&[&again[..], &["--force"]].concat());
+    assert!(ok, "{err}");
+    assert_ne!(std::fs::read(&out).unwrap(), before);
 }
 
 #[test]

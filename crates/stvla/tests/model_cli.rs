@@ -90,6 +90,27 @@ fn init_then_info_forward_act() {
     assert_eq!(o["logits"].dims(), &[1, 20, 8494]);
     assert_eq!(o["image_features"].dims(), &[1, 16, 64]);
 
+    // More positions than the model has: refused before the forward pass.
+    let mut long = m.clone();
+    let mut ids = vec![299i64; 16];
+    ids.extend(std::iter::repeat_n(17i64, 9000));
+    long.insert(
+        "input_ids".to_string(),
+        Tensor::from_vec(ids, (1, 9016), &dev).unwrap(),
+    );
+    let long_in = tmp.path().join("long.safetensors");
+    write_tensors(&long_in, &long).unwrap();
+    let (ok, _, err) = stvla(&[
+        "model",
+        "forward",
+        p(&ck),
+        "--inputs",
+        p(&long_in),
+        "--out",
+        p(&outp),
+    ]);
+    assert!(!ok && err.contains("max_position_embeddings"), "{err}");
+
     // Missing depth for a SpatialVLA checkpoint: a clear error naming the input.
     m.remove("depth");
     write_tensors(&inp, &m).unwrap();

@@ -188,10 +188,10 @@ fn python() -> Option<PathBuf> {
         "STVLA_REQUIRE_PYTHON=1 but {} cannot import openpi_client, stvla_client and pytest",
         py.display()
     );
-    eprintln!(
-        "skipping: {} lacks openpi-client / ./python / pytest (pip install openpi-client pytest ./python)",
+    st_core::shared::skip(&format!(
+        "{} lacks openpi-client / ./python / pytest (pip install openpi-client pytest ./python)",
         py.display()
-    );
+    ));
     None
 }
 

@@ -166,7 +166,8 @@ fn run_and_record_in_primitive_mode() {
         .and_then(|r| r.split('/').next())
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("no SR in {out:?}"));
-    assert_eq!(stored, sr, "{out}");
+    // Some must succeed, or `stored == sr` would hold with nothing stored.
+    assert!(sr >= 1 && stored == sr, "{out}");
     let s = st_data::EpisodeStore::open(&store).unwrap();
     assert_eq!(s.len(), 2 + stored);
     for i in 2..s.len() {

@@ -150,6 +150,21 @@ fn bad_input_is_named_and_fails() {
         stderr(&o)
     );
 
+    // Sizes that used to abort allocating are refused before any work.
+    for (flag, v, needle) in [
+        ("--grid-size", "100000", "grid_size"),
+        ("--demo-size", "100000", "100000"),
+        ("--buffer", "100000", "buffer"),
+    ] {
+        let o = stvla(&["trace", "--demo", flag, v, "--out", out]);
+        let e = stderr(&o);
+        assert!(
+            !o.status.success() && e.contains(needle) && !e.contains("panicked"),
+            "{flag} {v}: {e}"
+        );
+        assert!(!e.contains("spatial traces: spatial traces"), "{e}");
+    }
+
     let empty = tmp.path().join("empty");
     std::fs::create_dir_all(&empty).unwrap();
     std::fs::write(empty.join("notes.txt"), b"x").unwrap();

@@ -87,9 +87,12 @@ enum DataCommand {
         src: SourceArgs,
         #[command(flatten)]
         targets: TargetArgs,
-        /// Output JSON file.
+        /// Output JSON file (an existing one is kept unless `--force`).
         #[arg(long)]
         out: PathBuf,
+        /// Overwrite `--out` when it exists.
+        #[arg(long)]
+        force: bool,
         /// Key of the entry (default: the dataset name and version, e.g. `bridge_dataset/1.0.0`).
         #[arg(long)]
         name: Option<String>,
@@ -282,7 +285,7 @@ fn print_info(r: &InfoReport) {
         );
     }
     println!(
-        "total: {} episodes, {} steps, {} skipped records",
+        "total: {} episodes, {} steps, {} episodes skipped or lost (corrupt records)",
         r.total_episodes, r.total_steps, r.skipped_records
     );
 }
@@ -308,7 +311,7 @@ fn stats(src: &SourceArgs, targets: &TargetArgs, out: &Path, name: Option<&str>)
     };
     write_statistics(out, &key, &stats)?;
     println!(
-        "{}: statistics of {} transitions from {} episodes ({} skipped records) as `{key}`",
+        "{}: statistics of {} transitions from {} episodes ({} skipped or lost) as `{key}`",
         out.display(),
         stats.num_transitions,
         stats.num_trajectories,
@@ -341,7 +344,7 @@ fn export(src: &SourceArgs, out: &Path, keep: impl Fn(usize) -> bool, limit: usi
         )?
     };
     println!(
-        "{}: wrote {written} episodes ({skipped} skipped records)",
+        "{}: wrote {written} episodes ({skipped} skipped or lost)",
         out.display()
     );
     Ok(())
@@ -363,8 +366,14 @@ pub fn run(args: Args) -> Result<()> {
             src,
             targets,
             out,
+            force,
             name,
-        } => stats(&src, &targets, &out, name.as_deref()),
+        } => {
+            if out.exists() && !force {
+                bail!("{}: exists; pass --force to overwrite it", out.display());
+            }
+            stats(&src, &targets, &out, name.as_deref())
+        }
         DataCommand::Export { src, out, limit } => {
             export(&src, &out, |_| true, limit.unwrap_or(usize::MAX))
         }

@@ -95,7 +95,9 @@ impl StVlaArgs {
         cfg.pipeline.select.seed = self.seed;
         cfg.tracker = self.tracker.cotracker()?;
         if cfg.traces != TraceInput::None {
-            cfg.pipeline.validate()?;
+            cfg.pipeline
+                .validate()
+                .map_err(|e| anyhow::anyhow!("spatial traces: {e}"))?;
         }
         Ok(cfg)
     }
