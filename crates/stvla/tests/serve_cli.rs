@@ -172,6 +172,121 @@ fn unusable_limits_are_refused_at_start() {
     }
 }
 
+/// The resident set of process `pid` in bytes (Linux), when readable.
+fn rss_bytes(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// The soak bound: the server's resident memory never passes this (measured peak: 156 MB).
+const SOAK_RSS_BOUND: u64 = 1 << 30;
+
+#[test]
+fn soak_16_clients_with_bad_frames_and_long_prompts() {
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+    use std::sync::Arc;
+    use std::time::{Duration, Instant};
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = tiny_checkpoint(dir.path());
+    let mut server = start_server(&[
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--traces",
+        "c",
+        "--buffer",
+        "15",
+    ]);
+    let url = format!("ws://127.0.0.1:{}", server.port);
+    let pid = server.child.id();
+    let done = Arc::new(AtomicBool::new(false));
+    let peak = Arc::new(AtomicU64::new(0));
+    let sampler = {
+        let (done, peak) = (done.clone(), peak.clone());
+        std::thread::spawn(move || {
+            while !done.load(Ordering::Relaxed) {
+                if let Some(r) = rss_bytes(pid) {
+                    peak.fetch_max(r, Ordering::Relaxed);
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        })
+    };
+    let deadline = Instant::now() + Duration::from_secs(600);
+    let obs = |prompt: &str, step: usize| {
+        let (w, h) = (160, 120);
+        let data = (0..w * h * 3)
+            .map(|i| ((i * 7 + (i / (3 * w)) * 13 + step * 5) % 251) as u8)
+            .collect();
+        let mut o = PolicyObservation::new(Rgb8Image::from_raw(w, h, data).unwrap(), prompt);
+        o.depth = Some(st_core::DepthMap::filled(w, h, 1.2));
+        o
+    };
+    let workers: Vec<_> = (0..16)
+        .map(|c| {
+            let url = url.clone();
+            std::thread::spawn(move || {
+                let mut p = RemotePolicy::connect(&url).unwrap();
+                let (mut sent, mut answered) = (0usize, 0usize);
+                for k in 0..100 {
+                    assert!(
+                        Instant::now() < deadline,
+                        "client {c}: the soak took too long"
+                    );
+                    match (k + c) % 10 {
+                        3 => {
+                            // A 20 KB prompt: an error reply, then this connection is closed.
+                            let err = p.infer(&obs(&"x".repeat(20 << 10), k)).unwrap_err();
+                            assert!(err.to_string().contains("prompt"), "{err}");
+                            p = RemotePolicy::connect(&url).unwrap();
+                        }
+                        7 => {
+                            // Not msgpack, on a connection of its own.
+                            let (mut ws, _) = tungstenite::connect(url.as_str()).unwrap();
+                            let _meta = ws.read().unwrap();
+                            ws.send(tungstenite::Message::Binary(vec![0xc1, 0x00].into()))
+                                .unwrap();
+                            match ws.read().unwrap() {
+                                tungstenite::Message::Text(t) => {
+                                    assert!(t.contains("msgpack"), "{t}");
+                                }
+                                m => panic!("client {c}: expected a text error, got {m:?}"),
+                            }
+                        }
+                        _ => {
+                            sent += 1;
+                            let a = p.infer(&obs("put carrot on plate", k)).unwrap();
+                            assert!(a.actions[0].iter().all(|v| v.is_finite()));
+                            answered += 1;
+                        }
+                    }
+                }
+                (sent, answered)
+            })
+        })
+        .collect();
+    let mut totals = (0, 0);
+    for w in workers {
+        let (s, a) = w.join().unwrap();
+        totals = (totals.0 + s, totals.1 + a);
+    }
+    done.store(true, Ordering::Relaxed);
+    sampler.join().unwrap();
+    assert_eq!(totals, (1280, 1280), "every good request is answered");
+    assert!(
+        server.child.try_wait().unwrap().is_none(),
+        "the server died"
+    );
+    let mut p = RemotePolicy::connect(&url).unwrap();
+    p.infer(&obs("put carrot on plate", 0)).unwrap();
+    let peak = peak.load(Ordering::Relaxed);
+    eprintln!("soak: server peak RSS {} MB", peak >> 20);
+    if rss_bytes(pid).is_some() {
+        assert!(peak > 0 && peak < SOAK_RSS_BOUND, "peak RSS {peak} bytes");
+    }
+}
+
 fn python() -> Option<PathBuf> {
     let py = PathBuf::from(std::env::var("STVLA_PYTHON").unwrap_or_else(|_| "python3".into()));
     let ok = Command::new(&py)
