@@ -10,8 +10,12 @@
 #   3. each exported and evaluated on SimplerEnv's 24 canonical layouts per task at 640x480 and
 #      on 100 held-out random layouts per task (random:200).
 # Usage: tools/experiments/base.sh [EXP_DIR] (default exp_base/); STVLA=path/to/stvla (default:
-# the release build, built first); EPOCHS (default 4), EPISODES (default 400). Each stage is skipped when its output
-# exists and a stopped training resumes (`stvla train resume`), so rerunning continues a run.
+# the release build, built first); EPOCHS (default 4), EPISODES (default 400); PRESET (default
+# small; a preset name or a config.json such as tools/experiments/presets/p28-224.json) and RUNS
+# (default "aux plain": which of the two bases to train; section 9's p28-224 base is
+# `PRESET=tools/experiments/presets/p28-224.json RUNS=aux`, its runs then named run_aux_p28-224).
+# Each stage is skipped when its output exists and a stopped training resumes (`stvla train
+# resume`), so rerunning continues a run.
 set -euo pipefail
 EXP=${1:-exp_base}
 if [ -z "${STVLA:-}" ]; then
@@ -20,6 +24,9 @@ if [ -z "${STVLA:-}" ]; then
 fi
 EPOCHS=${EPOCHS:-4}
 EPISODES=${EPISODES:-400}     # training episodes per run (of the store's ~800; each holds ~83 samples)
+PRESET=${PRESET:-small}
+RUNS=${RUNS:-aux plain}
+if [ "$PRESET" = small ]; then SUFFIX=""; else SUFFIX="_$(basename "$PRESET" .json)"; fi
 mkdir -p "$EXP"
 
 record() { # pass episodes perturb-steps seed
@@ -41,20 +48,23 @@ train() { # run aux-weight
   if [ -f "$run/config.json" ]; then
     RAYON_NUM_THREADS=1 "$STVLA" train resume "$run" --no-progress
   else
-    RAYON_NUM_THREADS=1 "$STVLA" train --preset small --data "$EXP/store" --episodes "$EPISODES" --val-episodes 16 \
+    RAYON_NUM_THREADS=1 "$STVLA" train --preset "$PRESET" --data "$EXP/store" --episodes "$EPISODES" --val-episodes 16 \
       --traces none --epochs "$EPOCHS" --batch-size 8 --lr 1e-3 --warmup-steps 100 \
       --schedule cosine --aux-weight "$2" --seed 0 --log-every 20 --checkpoint-every 250 \
       --no-progress --out "$run"
   fi
 }
-train run_aux 1 > "$EXP/run_aux.log" 2>&1 &
-train run_plain 0 > "$EXP/run_plain.log" 2>&1 &
+for r in $RUNS; do
+  w=$([ "$r" = aux ] && echo 1 || echo 0)
+  train "run_$r$SUFFIX" "$w" > "$EXP/run_$r$SUFFIX.log" 2>&1 &
+done
 wait
 
-for r in aux plain; do
-  [ -f "$EXP/ck_$r/config.json" ] || "$STVLA" train export "$EXP/run_$r" --out "$EXP/ck_$r"
-  "$STVLA" eval --policy "$EXP/ck_$r" --traces none --tasks all --episodes 0..24 --seed 0 \
-    --jobs 2 --video-width 0 --out "$EXP/eval_${r}_canonical"
-  "$STVLA" eval --policy "$EXP/ck_$r" --traces none --layouts random:200 --tasks all \
-    --episodes 0..100 --seed 0 --jobs 2 --video-width 0 --out "$EXP/eval_${r}_random"
+for r in $RUNS; do
+  n="$r$SUFFIX"
+  [ -f "$EXP/ck_$n/config.json" ] || "$STVLA" train export "$EXP/run_$n" --out "$EXP/ck_$n"
+  "$STVLA" eval --policy "$EXP/ck_$n" --traces none --tasks all --episodes 0..24 --seed 0 \
+    --jobs 2 --video-width 0 --out "$EXP/eval_${n}_canonical"
+  "$STVLA" eval --policy "$EXP/ck_$n" --traces none --layouts random:200 --tasks all \
+    --episodes 0..100 --seed 0 --jobs 2 --video-width 0 --out "$EXP/eval_${n}_random"
 done

@@ -19,21 +19,18 @@ use st_traces::SpatialTraces;
 
 const PROMPT: &str = "put the carrot on the plate";
 
-/// A textured frame whose pattern slides 2 px per step, over a tilted plane.
+/// A textured frame whose pattern slides 2 px per step; its depth (stripes 0.3 m apart) slides
+/// with it, so a trace drawn from earlier frames' depths differs from the current depth.
 fn obs(step: usize) -> PolicyObservation {
     let (w, h) = (64, 48);
     let mut img = Rgb8Image::new(w, h);
+    let mut depth = DepthMap::filled(w, h, 1.0);
     for y in 0..h {
         for x in 0..w {
             let u = x + 2 * step;
             let v = ((u * 37 + y * 91) % 97 * 2 + (u / 6 + y / 6) % 2 * 60) as u8;
             img.set_pixel(x, y, [v, v / 2 + 40, 255 - v]);
-        }
-    }
-    let mut depth = DepthMap::filled(w, h, 1.0);
-    for y in 0..h {
-        for x in 0..w {
-            depth.set(x, y, 0.8 + 0.01 * y as f32 + 0.002 * x as f32);
+            depth.set(x, y, 0.8 + 0.3 * ((u / 8) % 2) as f32 + 0.002 * y as f32);
         }
     }
     let mut o = PolicyObservation::new(img, PROMPT);
@@ -41,10 +38,25 @@ fn obs(step: usize) -> PolicyObservation {
     o
 }
 
+/// A tiny random checkpoint whose Ego3D output is scaled up 400x, so that the depth (and the
+/// traces in it) decides the greedy tokens of this untrained model.
 fn setup() -> (tempfile::TempDir, Arc<StVlaModel>) {
+    use st_model::checkpoint::{read_tensors, write_tensors};
     let dir = tempfile::tempdir().unwrap();
     st_model::init::write_random_checkpoint(dir.path(), &SpatialVlaConfig::tiny(), 11, None)
         .unwrap();
+    let file = dir.path().join("model.safetensors");
+    let mut w: std::collections::BTreeMap<_, _> =
+        read_tensors(&file, &st_model::candle_core::Device::Cpu)
+            .unwrap()
+            .into_iter()
+            .collect();
+    for k in ["weight", "bias"] {
+        let name = format!("position_embedding_3d.position_embedding_head.3.{k}");
+        let t = (w[&name].clone() * 400.0).unwrap();
+        w.insert(name, t);
+    }
+    write_tensors(&file, &w).unwrap();
     let model = Arc::new(StVlaModel::load(dir.path()).unwrap());
     (dir, model)
 }
@@ -82,7 +94,8 @@ fn the_traced_depth_is_what_reaches_the_model() {
     pc.depth.variant = st_traces::DepthVariant::C;
     let mut pipeline = SpatialTraces::new(pc, cfg.lk).unwrap();
     let mut differs_from_raw = 0;
-    for step in 0..12 {
+    // 24 steps: traces appear from step 5 and change ~100-400 of the 3,072 depth pixels.
+    for step in 0..24 {
         let o = obs(step);
         let got = policy.infer(&o).unwrap().actions;
         let raw = o.depth.clone().unwrap();
