@@ -19,6 +19,7 @@ pub mod depth;
 pub mod digest;
 pub mod episode;
 pub mod error;
+pub mod font;
 pub mod geometry;
 pub mod image;
 pub mod io;

@@ -2,7 +2,7 @@
 
 use image::{Rgb, RgbImage};
 
-use crate::font::{draw_text, text_width};
+use st_core::font::{draw_text, text_width};
 
 const GCS_COLOR: [u8; 3] = [66, 114, 196];
 const SR_COLOR: [u8; 3] = [237, 125, 49];

@@ -10,7 +10,6 @@
 pub mod chart;
 pub mod closed_loop;
 pub mod error;
-pub mod font;
 pub mod report;
 pub mod run;
 pub mod video;

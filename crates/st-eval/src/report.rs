@@ -1,5 +1,6 @@
-//! Results of a run: `eval_info.json` (LeRobot-style: per task, overall, per episode; rates as
-//! fractions) and the paper's table in markdown.
+//! Results of a run: `eval_info.json` (per task, overall, per episode; GCS/SR as fractions, and
+//! LeRobot's `pc_success`, `n_episodes`, `eval_s`, `eval_ep_s`, `video_paths` in each block) and
+//! the paper's table in markdown.
 
 use std::collections::BTreeMap;
 
@@ -23,6 +24,9 @@ pub struct EpisodeResult {
     pub steps: usize,
     /// Wall-clock seconds the episode took.
     pub wall_s: f64,
+    /// The episode's video, relative to the run folder, when one was written.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub video: Option<String>,
 }
 
 /// Rates over a set of episodes.
@@ -38,15 +42,30 @@ pub struct Rates {
     pub n_grasped: usize,
     /// Successful episodes.
     pub n_success: usize,
+    /// LeRobot's key: the success rate in percent.
+    #[serde(default)]
+    pub pc_success: f64,
+    /// LeRobot's key: wall-clock seconds of the episodes, summed (parallel episodes overlap).
+    #[serde(default)]
+    pub eval_s: f64,
+    /// LeRobot's key: wall-clock seconds per episode.
+    #[serde(default)]
+    pub eval_ep_s: f64,
+    /// LeRobot's key: the episodes' videos, relative to the run folder.
+    #[serde(default)]
+    pub video_paths: Vec<String>,
 }
 
 impl Rates {
     fn of<'a>(eps: impl Iterator<Item = &'a EpisodeResult>) -> Self {
-        let (mut n, mut g, mut s) = (0usize, 0usize, 0usize);
+        let (mut n, mut g, mut s, mut wall) = (0usize, 0usize, 0usize, 0f64);
+        let mut video_paths = Vec::new();
         for e in eps {
             n += 1;
             g += usize::from(e.gcs);
             s += usize::from(e.sr);
+            wall += e.wall_s;
+            video_paths.extend(e.video.clone());
         }
         let rate = |k: usize| if n == 0 { 0.0 } else { k as f64 / n as f64 };
         Self {
@@ -55,6 +74,10 @@ impl Rates {
             n_episodes: n,
             n_grasped: g,
             n_success: s,
+            pc_success: 100.0 * rate(s),
+            eval_s: wall,
+            eval_ep_s: if n == 0 { 0.0 } else { wall / n as f64 },
+            video_paths,
         }
     }
 }
@@ -153,7 +176,8 @@ mod tests {
             gcs,
             sr,
             steps: 60,
-            wall_s: 1.0,
+            wall_s: 1.0 + id as f64,
+            video: (id == 0).then(|| format!("episodes/{task}_00/episode.gif")),
         }
     }
 
@@ -173,6 +197,14 @@ mod tests {
         assert_eq!(info.per_task["spoon"].gcs, 0.5);
         assert_eq!(info.overall.n_success, 2);
         assert_eq!(info.mean_over_tasks, [0.75, 0.5]);
+        // LeRobot's keys.
+        assert_eq!(info.overall.pc_success, 50.0);
+        assert_eq!((info.overall.eval_s, info.overall.eval_ep_s), (6.0, 1.5));
+        assert_eq!(
+            info.per_task["carrot"].video_paths,
+            ["episodes/carrot_00/episode.gif"]
+        );
+        assert_eq!(info.overall.video_paths.len(), 2);
         assert_eq!(info.episodes[0].task, "spoon");
         let t = results_table(&[("ST-VLA".into(), &info)]);
         assert!(

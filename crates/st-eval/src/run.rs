@@ -154,8 +154,13 @@ fn one_episode(
     } else {
         (run_episode(env, policy, task, id, plan.seed, None)?, None)
     };
+    let mut video_path = None;
     if let Some(v) = video.filter(|v| !v.is_empty()) {
         st_core::io::write_atomic(&dir.join("episode.gif"), &v.encode_gif(200)?)?;
+        video_path = dir
+            .strip_prefix(&plan.out)
+            .ok()
+            .map(|d| d.join("episode.gif").display().to_string());
     }
     write_json(&dir.join("steps.json"), &record)?;
     let result = EpisodeResult {
@@ -166,6 +171,7 @@ fn one_episode(
         sr: record.score.success,
         steps: record.steps.len(),
         wall_s: t0.elapsed().as_secs_f64(),
+        video: video_path,
     };
     write_json(&dir.join("result.json"), &result)?;
     Ok(result)

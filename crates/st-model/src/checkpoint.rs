@@ -337,7 +337,11 @@ pub struct Checkpoint {
 
 impl Checkpoint {
     /// Opens `dir`: parses `config.json` (and `processor_config.json`), maps the safetensors.
+    /// A `dir` that does not exist but reads `org/name[@revision]` is looked up in the Hugging
+    /// Face hub cache ([`crate::hub`]).
     pub fn open(dir: &Path) -> Result<Self> {
+        let resolved = crate::hub::resolve_checkpoint(dir)?;
+        let dir = resolved.as_path();
         if !dir.is_dir() {
             return Err(ModelError::Checkpoint {
                 dir: dir.to_path_buf(),

@@ -22,6 +22,7 @@ pub mod cotracker;
 pub mod depth;
 pub mod ensemble;
 pub mod error;
+pub mod hub;
 pub mod init;
 pub mod inputs;
 pub mod interp;

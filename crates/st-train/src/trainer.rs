@@ -38,7 +38,7 @@ use crate::aux::AuxHead;
 use crate::config::{TrainConfig, TrainMode};
 use crate::data::{load_dataset, store_dir, Dataset, SampleSources, TextEncoder};
 use crate::error::{Result, TrainError};
-use crate::loss::{batch_loss, example_loss, prediction_quality, SlotTables};
+use crate::loss::{batch_loss, prediction_quality, SlotTables};
 use crate::model::TrainModel;
 use crate::optim::{clip_grad_norm, AdamW, AdamWParams};
 
@@ -86,6 +86,10 @@ pub struct ValMetrics {
     pub action_l1: f64,
     /// Examples evaluated.
     pub examples: usize,
+    /// Mean squared error of the auxiliary head on these examples (decimetres², unweighted;
+    /// not part of `loss`), when the head is on: whether the image tokens locate the objects.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub aux_loss: Option<f64>,
 }
 
 /// Split and statistics of a run (`data.json`).
@@ -573,16 +577,21 @@ impl Trainer {
         self.model.set_training(false);
         let (mut loss, mut correct, mut first, mut tokens, mut l1) =
             (0f64, 0usize, 0usize, 0usize, 0f64);
+        let mut aux_total = 0f64;
+        let aux = self.aux.as_ref().map(|a| (a, 0.0));
         for ex in examples {
-            let out = example_loss(
+            let (out, mut predicted) = batch_loss(
                 &self.model.model,
-                ex,
+                &[ex],
                 &self.data.intrinsics,
                 self.cfg.loss,
                 &self.tables,
+                aux,
             )?;
-            loss += f64::from(out.loss.to_scalar::<f32>()?);
-            let q = prediction_quality(ex, &out.predicted, &self.tables)?;
+            loss += f64::from(out.total.to_scalar::<f32>()?);
+            aux_total += out.aux.unwrap_or(0.0);
+            let predicted = predicted.pop().unwrap_or_default();
+            let q = prediction_quality(ex, &predicted, &self.tables)?;
             correct += q.correct;
             first += q.first_correct;
             tokens += ex.action_ids.len();
@@ -598,6 +607,7 @@ impl Trainer {
             first_action_accuracy: first as f64 / (3 * examples.len()).max(1) as f64,
             action_l1: l1 / n,
             examples: examples.len(),
+            aux_loss: aux.map(|_| aux_total / n),
         })
     }
 

@@ -561,6 +561,13 @@ fn the_auxiliary_head_learns_resumes_and_stays_out_of_the_export() {
         "the auxiliary loss did not fall: {aux:?}"
     );
     assert!(dir.path().join("a/final/aux_head.safetensors").exists());
+    // Validation reports the head's error too (held out: the image tokens must locate objects).
+    let val = a.evaluate(&a.data.train).unwrap();
+    let v = val.aux_loss.expect("validation aux_loss with the head on");
+    assert!(
+        v.is_finite() && v < first,
+        "{v} vs the first training aux loss {first}"
+    );
     // Stopped and resumed: the same losses (the head's weights and moments come back).
     let run_b = dir.path().join("b");
     let mut b = Trainer::create(cfg.clone(), &run_b).unwrap();

@@ -155,6 +155,17 @@ fn checkpoint_eval_writes_videos_and_sweeps_combine() {
     .unwrap();
     use image::AnimationDecoder;
     assert_eq!(frames.into_frames().count(), 60);
+    // LeRobot's keys beside ours.
+    let tiny = info(&out.join("01_tiny_c_15"));
+    assert_eq!(
+        tiny["overall"]["video_paths"][0],
+        "episodes/carrot_00/episode.gif"
+    );
+    assert_eq!(
+        tiny["overall"]["pc_success"].as_f64().unwrap(),
+        100.0 * tiny["overall"]["sr"].as_f64().unwrap()
+    );
+    assert!(tiny["overall"]["eval_ep_s"].as_f64().unwrap() > 0.0);
     let run: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("01_tiny_c_15/run.json")).unwrap())
             .unwrap();

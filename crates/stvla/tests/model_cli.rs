@@ -278,3 +278,44 @@ fn bad_checkpoint_reports_tensor() {
         "{err}"
     );
 }
+
+#[test]
+fn hub_ids_resolve_in_the_local_cache() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cache = tmp.path().join("hub");
+    let snap = cache.join("models--org--tiny/snapshots/0123abcd");
+    init(&snap);
+    std::fs::create_dir_all(cache.join("models--org--tiny/refs")).unwrap();
+    std::fs::write(cache.join("models--org--tiny/refs/main"), "0123abcd").unwrap();
+    let run = |args: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_stvla"))
+            .args(args)
+            .env("HF_HUB_CACHE", &cache)
+            .output()
+            .unwrap();
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stdout).into_owned(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    for id in ["org/tiny", "org/tiny@main", "org/tiny@0123abcd"] {
+        let (ok, out, err) = run(&["model", "info", id]);
+        assert!(ok && out.contains("parameters:"), "{id}: {err}");
+    }
+    let (ok, _, err) = run(&["model", "info", "org/absent"]);
+    assert!(
+        !ok && err.contains("models--org--absent") && err.contains("huggingface-cli"),
+        "{err}"
+    );
+    let (ok, _, err) = run(&[
+        "eval",
+        "--policy",
+        "org/tiny@v9",
+        "--episodes",
+        "0",
+        "--out",
+        "x",
+    ]);
+    assert!(!ok && err.contains("refs/v9"), "{err}");
+}

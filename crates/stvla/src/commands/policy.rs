@@ -151,11 +151,11 @@ impl PolicySource {
         if s.starts_with("ws://") || s.starts_with("wss://") {
             return Ok(Self::Remote(s.to_owned()));
         }
-        let dir = PathBuf::from(s);
+        let dir = st_model::hub::resolve_checkpoint(std::path::Path::new(s))?;
         anyhow::ensure!(
             dir.join("config.json").is_file(),
-            "--policy {s:?}: expected `scripted`, `ws://HOST:PORT` or a checkpoint directory \
-             (with config.json)"
+            "--policy {s:?}: expected `scripted`, `ws://HOST:PORT`, a checkpoint directory \
+             (with config.json) or a hub id org/name[@revision] in the local hub cache"
         );
         Ok(Self::Checkpoint(dir))
     }

@@ -33,7 +33,8 @@ come back as a text frame, then close 1011. Each connection has its own policy s
 new episode. GET /healthz answers 200."
 )]
 pub struct Args {
-    /// A checkpoint directory to serve as the ST-VLA policy.
+    /// A checkpoint to serve as the ST-VLA policy: a directory, or a hub id `org/name[@revision]`
+    /// found in the local Hugging Face cache.
     #[arg(long, conflicts_with = "policy")]
     pub checkpoint: Option<PathBuf>,
     /// A built-in policy to serve instead of a checkpoint.
@@ -70,7 +71,7 @@ pub struct Args {
 /// Runs `stvla serve`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let source = match (&args.checkpoint, args.policy) {
-        (Some(dir), _) => PolicySource::Checkpoint(dir.clone()),
+        (Some(dir), _) => PolicySource::Checkpoint(st_model::hub::resolve_checkpoint(dir)?),
         (None, Some(PolicyKind::Scripted)) => PolicySource::Scripted,
         (None, Some(PolicyKind::Replay)) => {
             let Some(actions) = args.actions.clone() else {

@@ -52,7 +52,8 @@ struct RunArgs {
     /// DAgger rounds instead of one training (`--dagger-rounds N`).
     #[command(flatten)]
     dagger: super::dagger::DaggerArgs,
-    /// Base checkpoint directory (HF layout) to fine-tune (LoRA by default).
+    /// Base checkpoint to fine-tune (LoRA by default): a directory in HF layout, or a hub id
+    /// `org/name[@revision]` found in the local Hugging Face cache.
     #[arg(long, conflicts_with = "preset")]
     base: Option<PathBuf>,
     /// Train a random model of this preset (tiny or small), or of the architecture in a
@@ -235,8 +236,12 @@ impl RunArgs {
                 weights: w.to_path_buf(),
                 resolution: [h, w_px],
             });
+        let base = match &self.base {
+            Some(b) => Some(st_model::hub::resolve_checkpoint(b)?),
+            None => None,
+        };
         Ok(TrainConfig {
-            base: self.base.clone(),
+            base,
             preset: self.preset.clone(),
             init_seed: self.init_seed,
             data,
