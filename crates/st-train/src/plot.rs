@@ -190,7 +190,7 @@ mod tests {
         let img = loss_chart(&pts, &[(25.0, 1.0)]);
         // The red of the validation dot (5 x 5) and of the legend's word, which is drawn in the
         // title band above the plot area.
-        let in_plot = |x: u32, y: u32| x >= ML && y >= M && y <= H - M;
+        let in_plot = |x: u32, y: u32| x >= ML && (M..=H - M).contains(&y);
         let red = |p: &Rgb<u8>| p.0 == [214, 39, 40];
         let red_plot = img
             .enumerate_pixels()
