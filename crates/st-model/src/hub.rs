@@ -78,8 +78,9 @@ pub fn resolve_in(cache: &Path, r: &HubRef) -> Result<PathBuf> {
     };
     if !repo_dir.is_dir() {
         return Err(not_found(format!(
-            "{} is not in the Hugging Face hub cache ({} has no {}); download it first, e.g. \
-             `huggingface-cli download {}`, or set HF_HUB_CACHE / HF_HOME",
+            "{} is neither a directory nor a model in the Hugging Face hub cache ({} has no \
+             {}); download it first, e.g. `huggingface-cli download {}`, or set HF_HUB_CACHE / \
+             HF_HOME",
             r.repo,
             cache.display(),
             r.folder_name(),

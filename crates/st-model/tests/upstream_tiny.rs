@@ -63,14 +63,7 @@ fn upstream_tiny_greedy_tokens_match() {
     let model = ckpt.load_model(&LoadOptions::default()).unwrap();
     let (mi, out) = inputs(&dir);
     let (ids, steps) = model.generate_greedy(&mi, 12, false).unwrap();
-    let want: Vec<u32> = out["generated_given_depth"]
-        .to_dtype(DType::U32)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
-    assert_eq!(ids[0], want);
+    assert_eq!(ids[0], common::ids(&out["generated_given_depth"]));
     let d = common::max_abs(&steps, &out["generate_step_logits_given_depth"]);
     eprintln!("generate_step_logits: max abs diff {d:e}");
     assert!(d <= 1e-4, "step logits max abs diff {d}");
@@ -152,12 +145,5 @@ fn upstream_tiny_zoedepth_path_matches() {
         assert!(d <= tol, "{name}: max abs diff {d}");
     }
     let (ids, _) = model.generate_greedy(&mi, 12, false).unwrap();
-    let want: Vec<u32> = out["generated_zoe"]
-        .to_dtype(DType::U32)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
-    assert_eq!(ids[0], want);
+    assert_eq!(ids[0], common::ids(&out["generated_zoe"]));
 }
