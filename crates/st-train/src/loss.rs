@@ -69,15 +69,6 @@ impl SlotTables {
     }
 }
 
-/// What one example's forward pass gives.
-#[derive(Debug)]
-pub struct ExampleOutput {
-    /// Scalar loss (with its graph).
-    pub loss: Tensor,
-    /// Greedy (teacher-forced) prediction of each of the 12 action ids.
-    pub predicted: Vec<u32>,
-}
-
 /// Suffix logits [n_suffix, V]: the positions `prompt_len - 1 ..` that predict the suffix ids.
 pub fn suffix_logits(model: &SpatialVla, ex: &Example, intrinsics: &Tensor) -> Result<Tensor> {
     Ok(batch_suffix_logits(model, &[ex], intrinsics)?.squeeze(0)?)
@@ -201,21 +192,6 @@ pub fn expected_actions(logits: &Tensor, tables: &SlotTables, chunk: usize) -> R
     let rpy = pr.matmul(&tables.rot)?;
     let g = pg.narrow(1, 1, 1)?;
     Ok(Tensor::cat(&[&xyz, &rpy, &g], 1)?)
-}
-
-/// Forward pass and loss of one example.
-pub fn example_loss(
-    model: &SpatialVla,
-    ex: &Example,
-    intrinsics: &Tensor,
-    kind: LossKind,
-    tables: &SlotTables,
-) -> Result<ExampleOutput> {
-    let (loss, mut predicted) = batch_loss(model, &[ex], intrinsics, kind, tables, None)?;
-    Ok(ExampleOutput {
-        loss: loss.total,
-        predicted: predicted.pop().unwrap_or_default(),
-    })
 }
 
 /// The loss of a batch.

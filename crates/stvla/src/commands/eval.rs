@@ -58,7 +58,7 @@ struct RunArgs {
     seed: u64,
     /// Episodes run in parallel (one simulator and one policy each), 1 to 256.
     #[arg(long, default_value_t = 1,
-          value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=256))]
+          value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=MAX_JOBS as u64))]
     jobs: usize,
     /// Output folder; an interrupted run started again skips its finished episodes.
     #[arg(long, default_value = "out/eval")]
@@ -140,6 +140,9 @@ pub(crate) struct Setting {
     pub env: EnvConfig,
 }
 
+/// The most episodes one evaluation runs in parallel (sweep files and `--jobs` alike).
+const MAX_JOBS: usize = 256;
+
 pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
     let source = PolicySource::parse(&s.policy)?;
     let mut stvla = s.stvla.clone();
@@ -168,8 +171,8 @@ pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
         run["label"] = l.clone().into();
     }
     anyhow::ensure!(
-        (1..=256).contains(&s.jobs),
-        "jobs {}: expected 1 to 256 parallel episodes",
+        (1..=MAX_JOBS).contains(&s.jobs),
+        "jobs {}: expected 1 to {MAX_JOBS} parallel episodes",
         s.jobs
     );
     let factory = source.factory(&stvla)?;
