@@ -9,7 +9,7 @@ use candle_core::{DType, Device};
 use st_core::{CoreError, DepthEstimator, DepthMap, Rgb8Image};
 
 use crate::checkpoint::LoadOptions;
-use crate::error::Result;
+use crate::error::{ModelError, Result};
 use crate::interp::{self, Mode};
 use crate::models::zoedepth::ZoeDepth;
 use crate::preprocess;
@@ -31,6 +31,31 @@ impl ZoeDepthEstimator {
     /// Loads the ZoeDepth of a checkpoint directory (standalone or inside SpatialVLA).
     pub fn load(dir: &Path, size: usize, opts: &LoadOptions) -> Result<Self> {
         Ok(Self::new(ZoeDepth::load(dir, opts)?, size))
+    }
+
+    /// The input size a checkpoint's ZoeDepth sees: its `config.json`'s
+    /// `vision_config.image_size` (SpatialVLA's images), 224 when absent (a standalone ZoeDepth).
+    pub fn checkpoint_size(dir: &Path) -> Result<usize> {
+        let path = dir.join("config.json");
+        let text = std::fs::read_to_string(&path).map_err(|source| ModelError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| ModelError::Json {
+            path: path.clone(),
+            key: String::new(),
+            message: e.to_string(),
+        })?;
+        let size = v
+            .get("vision_config")
+            .and_then(|c| c.get("image_size"))
+            .and_then(serde_json::Value::as_u64)
+            .unwrap_or(224);
+        usize::try_from(size).map_err(|_| ModelError::Json {
+            path,
+            key: "vision_config.image_size".into(),
+            message: format!("{size} is not a usable size"),
+        })
     }
 
     /// The model.

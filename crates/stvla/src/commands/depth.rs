@@ -37,20 +37,6 @@ fn preview_path(out: &Path) -> PathBuf {
 }
 
 /// The model's square input side for `dir`.
-fn model_size(dir: &Path) -> anyhow::Result<usize> {
-    let text = std::fs::read_to_string(dir.join("config.json"))
-        .with_context(|| format!("{}: reading config.json", dir.display()))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{}: parsing config.json", dir.display()))?;
-    let s = v
-        .get("vision_config")
-        .and_then(|c| c.get("image_size"))
-        .and_then(serde_json::Value::as_u64)
-        .unwrap_or(224);
-    Ok(usize::try_from(s)?)
-}
-
-/// A perceptual colour ramp (inferno-like), `t` in [0, 1].
 fn ramp(t: f32) -> [u8; 3] {
     const STOPS: [[f32; 3]; 6] = [
         [0.0, 0.0, 4.0],
@@ -118,7 +104,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let rgb = st_core::io::load_rgb(&a.image)?;
     let size = match a.size {
         Some(s) => s,
-        None => model_size(&a.checkpoint)?,
+        None => ZoeDepthEstimator::checkpoint_size(&a.checkpoint)?,
     };
     let est = ZoeDepthEstimator::load(&a.checkpoint, size, &LoadOptions::default())
         .with_context(|| format!("loading ZoeDepth from {}", a.checkpoint.display()))?;
