@@ -92,3 +92,23 @@ def test_drawing_functions():
     assert a[10, 25] == pytest.approx(1.0) and a[30, 40] == pytest.approx(1.5)
     with pytest.raises(ValueError, match="the depth history has 1 maps"):
         st.draw_traces_into_depth(depth, [st.Trace(line, first_frame=0)], variant="a")
+
+
+def test_the_pytorch_dataset_example_runs(tmp_path, bridge_frames, capsys):
+    import importlib.util
+    from conftest import REPO
+
+    folder = tmp_path / "episode"
+    folder.mkdir()
+    for i, f in enumerate(bridge_frames[:12]):
+        Image.fromarray(f[::2, ::2].copy()).save(folder / f"{i:04d}.png")
+    path = REPO / "crates/st-python/examples/torch_dataset.py"
+    spec = importlib.util.spec_from_file_location("torch_dataset", path)
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    assert example.main([str(folder), "--buffer", "7"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("12 items, ")
+    ds = example.TracedDepthDataset([folder], buffer=7)
+    item = ds[11]
+    assert item["rgb"].shape == (240, 320, 3) and item["depth"].shape == (240, 320)

@@ -14,7 +14,7 @@ const ROWS: [&[&str]; 6] = [
     &["st-data", "st-model", "st-sim"],
     &["st-policy"],
     &["st-train", "st-eval", "st-serve"],
-    &["stvla"],
+    &["stvla", "st-python"],
 ];
 
 fn row(name: &str) -> Option<usize> {
