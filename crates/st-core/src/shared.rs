@@ -34,12 +34,6 @@ pub fn shared_data(rel: &str) -> Option<PathBuf> {
     existing_or_skip(shared_root().join("data").join(rel))
 }
 
-/// `shared/assets/<rel>` when it exists, with the same skip/require rule as [`shared_data`].
-#[must_use]
-pub fn shared_asset(rel: &str) -> Option<PathBuf> {
-    existing_or_skip(shared_root().join("assets").join(rel))
-}
-
 fn existing_or_skip(p: PathBuf) -> Option<PathBuf> {
     if p.exists() {
         return Some(p);

@@ -6,7 +6,7 @@ construction. The overhead of a call is its time seen from Python minus that; re
 median and the minimum over N calls, after a warm-up.
 
     pip install ./crates/st-python     # a release build
-    python crates/st-python/bench/overhead.py [--n 300] [--assets ../shared/assets/simpler_bridge]
+    python crates/st-python/bench/overhead.py [--n 300] [--assets DIR (default: the bundled assets)]
 """
 
 import argparse

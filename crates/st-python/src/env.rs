@@ -83,8 +83,8 @@ fn policy_view(inner: &Inner, obs: &Observation) -> PyResult<PolicyObservation> 
 #[pymethods]
 impl Env {
     /// A simulator for `task` (spoon, carrot, stack, eggplant or SimplerEnv's env names);
-    /// `assets` is SimplerEnv's asset folder (default: `$STVLA_ASSETS`, then
-    /// `../shared/assets/simpler_bridge`, else primitive shapes); `layouts` "canonical"
+    /// `assets` is SimplerEnv's asset folder (default: `$STVLA_ASSETS`, else the repository's
+    /// bundled `assets/simpler_bridge`; "primitive" for primitive shapes); `layouts` "canonical"
     /// (SimplerEnv's 24) or "random:SEED".
     #[new]
     #[allow(clippy::too_many_arguments)]
@@ -102,16 +102,10 @@ impl Env {
         let task = Task::parse(task).map_err(errors::sim)?;
         let layouts = LayoutSet::parse(layouts).map_err(errors::sim)?;
         layouts.check_episode(episode).map_err(errors::sim)?;
-        if let Some(a) = &assets {
-            if !a.is_dir() {
-                return Err(pyo3::exceptions::PyFileNotFoundError::new_err(format!(
-                    "assets: {} is not a folder (SimplerEnv's simpler_bridge assets)",
-                    a.display()
-                )));
-            }
-        }
+        let assets = AssetSource::resolve(assets.as_deref())
+            .map_err(|e| pyo3::exceptions::PyFileNotFoundError::new_err(format!("assets: {e}")))?;
         let cfg = EnvConfig {
-            assets: AssetSource::resolve(assets.as_deref()),
+            assets,
             width,
             height,
             render: true,

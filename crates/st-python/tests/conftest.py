@@ -41,8 +41,9 @@ def bridge_frames(shared: Path) -> np.ndarray:
 
 
 @pytest.fixture(scope="session")
-def assets(shared: Path) -> Path:
-    return _need(shared / "assets/simpler_bridge", "SimplerEnv's assets")
+def assets() -> Path:
+    """The SimplerEnv asset subset shipped in the repository (the package's default)."""
+    return REPO / "assets/simpler_bridge"
 
 
 @pytest.fixture(scope="session")

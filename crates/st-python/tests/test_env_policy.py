@@ -30,8 +30,19 @@ def rollout(env, policy):
     return np.stack(actions), infos
 
 
-def test_env_episode_with_the_scripted_policy_succeeds(assets):
-    env = st.Env("carrot", episode=0, assets=assets, width=160, height=120)
+def test_the_default_scene_is_the_bundled_real_one(assets):
+    def first(**kw):
+        obs, _ = st.Env("carrot", width=160, height=120, **kw).reset()
+        return obs["observation/image"]
+
+    default = first()
+    np.testing.assert_array_equal(default, first(assets=assets))
+    assert not np.array_equal(default, first(assets="primitive")), "primitive is asked for by name"
+
+
+def test_env_episode_with_the_scripted_policy_succeeds():
+    # No `assets`: the repository's bundled SimplerEnv scenes are the default.
+    env = st.Env("carrot", episode=0, width=160, height=120)
     obs, info = env.reset()
     assert obs["observation/image"].shape == (120, 160, 3)
     assert obs["observation/image"].dtype == np.uint8

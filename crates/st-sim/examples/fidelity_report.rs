@@ -5,7 +5,7 @@
 //! settled source lies from the reference's.
 //!
 //! `cargo run --release -p st-sim --example fidelity_report -- [OUT_DIR]` (assets from `STVLA_ASSETS`
-//! or `shared/assets/simpler_bridge`)
+//! or the bundled `assets/simpler_bridge`)
 #![allow(
     clippy::unwrap_used,
     clippy::expect_used,
@@ -50,7 +50,7 @@ fn main() {
     std::fs::create_dir_all(&out).unwrap();
     let shared = st_core::shared::shared_root();
     let reference = shared.join("data/simpler_reference");
-    let assets = AssetSource::resolve(None);
+    let assets = AssetSource::default_source();
     let mut env = Env::new(EnvConfig {
         assets,
         width: 640,

@@ -2,7 +2,7 @@
 //! perturbed starts (BENCHMARKS.md, "Reactive expert").
 //!
 //! `cargo run --release -p st-sim --example reactive_expert -- [EPISODES] [PERTURB_STEPS]`
-//! (defaults 24 and 4); the assets come from `STVLA_ASSETS` or `../shared`.
+//! (defaults 24 and 4); the assets come from `STVLA_ASSETS` or the bundled folder.
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
 use st_sim::rollout::run_reactive_expert;
@@ -24,7 +24,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ),
     ] {
         let mut env = Env::new(EnvConfig {
-            assets: AssetSource::resolve(None),
+            assets: AssetSource::default_source(),
             render: false,
             layouts,
             ..EnvConfig::default()

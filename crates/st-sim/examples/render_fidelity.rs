@@ -14,7 +14,7 @@ fn main() {
     let pics = args.next().map(std::path::PathBuf::from);
     let root = st_core::shared::shared_root().join("data/simpler_reference/initial");
     let mut env = Env::new(EnvConfig {
-        assets: AssetSource::resolve(None),
+        assets: AssetSource::default_source(),
         render: true,
         ..EnvConfig::default()
     })

@@ -8,7 +8,7 @@
 //! ```
 //!
 //! Arguments: task (short or SimplerEnv name), episode id, every how many steps to print
-//! (default 10). Assets as everywhere: `STVLA_ASSETS`, else `shared/assets/simpler_bridge`.
+//! (default 10). Assets as everywhere: `STVLA_ASSETS`, else the bundled `assets/simpler_bridge`.
 
 use std::error::Error;
 
@@ -24,7 +24,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     let episode: usize = episode.parse()?;
     let every: usize = args.get(2).map_or(Ok(10), |s| s.parse())?;
     let mut env = Env::new(EnvConfig {
-        assets: AssetSource::resolve(None),
+        assets: AssetSource::default_source(),
         render: false,
         ..EnvConfig::default()
     })?;

@@ -19,24 +19,84 @@ pub enum AssetSource {
     Primitives,
 }
 
+/// The word that asks for [`AssetSource::Primitives`] where a folder is expected (`--assets
+/// primitive`, `STVLA_ASSETS=primitive`).
+pub const PRIMITIVE: &str = "primitive";
+
+/// The SimplerEnv Bridge asset subset shipped in the repository (`assets/simpler_bridge`, with
+/// its LICENSE and NOTICE.md), found where this crate was built from.
+#[must_use]
+pub fn bundled_assets() -> PathBuf {
+    // This crate sits at <repo>/crates/st-sim.
+    let crate_dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+    crate_dir
+        .ancestors()
+        .nth(2)
+        .unwrap_or(crate_dir)
+        .join("assets/simpler_bridge")
+}
+
+/// `$STVLA_ASSETS` when set and not empty.
+fn env_assets() -> Option<PathBuf> {
+    std::env::var_os("STVLA_ASSETS")
+        .filter(|p| !p.is_empty())
+        .map(PathBuf::from)
+}
+
 impl AssetSource {
-    /// `explicit` if given, else `$STVLA_ASSETS`, else `../shared/assets/simpler_bridge` beside the
-    /// repository when it exists, else primitives.
-    #[must_use]
-    pub fn resolve(explicit: Option<&Path>) -> Self {
-        if let Some(p) = explicit {
-            return Self::Folder(p.to_path_buf());
+    /// `explicit` if given, else `$STVLA_ASSETS`, else the repository's bundled assets
+    /// ([`bundled_assets`]); [`PRIMITIVE`] in either place asks for the primitive scene. A named
+    /// folder must exist and hold the layout's `custom/` folder, and a build whose bundled assets
+    /// are gone (a binary copied away from its checkout) must be told where they are: never a
+    /// silent fallback to primitives.
+    ///
+    /// # Errors
+    /// [`SimError::Invalid`] naming the folder, where it was named, and the way to fix it.
+    pub fn resolve(explicit: Option<&Path>) -> Result<Self> {
+        Self::checked(Self::chosen(explicit, env_assets().as_deref()))
+    }
+
+    /// `source` when it is the primitive scene or a folder with `custom/`; else the error.
+    fn checked((source, origin): (Self, &str)) -> Result<Self> {
+        let Self::Folder(folder) = source else {
+            return Ok(Self::Primitives);
+        };
+        if folder.join("custom").is_dir() {
+            return Ok(Self::Folder(folder));
         }
-        if let Some(p) = std::env::var_os("STVLA_ASSETS") {
-            if !p.is_empty() {
-                return Self::Folder(PathBuf::from(p));
-            }
-        }
-        let default = st_core::shared::shared_root().join("assets/simpler_bridge");
-        if default.is_dir() {
-            Self::Folder(default)
+        let what = if folder.is_dir() {
+            "has no custom/ folder"
         } else {
-            Self::Primitives
+            "is not a folder"
+        };
+        Err(SimError::Invalid(format!(
+            "{origin} {} {what}: expected SimplerEnv's assets (ManiSkill2_real2sim's data/ \
+             layout: custom/, real_inpainting/, widowx_description/), such as the repository's \
+             assets/simpler_bridge; pass --assets DIR (or STVLA_ASSETS=DIR), or --assets {PRIMITIVE} \
+             for the primitive scene",
+            folder.display()
+        )))
+    }
+
+    /// What [`AssetSource::resolve`] picks with no argument, unchecked (for defaults that cannot
+    /// fail): a missing folder is then reported by the first file a scene loads from it.
+    #[must_use]
+    pub fn default_source() -> Self {
+        Self::chosen(None, env_assets().as_deref()).0
+    }
+
+    /// The source named by `explicit`, else by the environment's value, else the bundled
+    /// folder, with the words that say where it came from.
+    fn chosen(explicit: Option<&Path>, from_env: Option<&Path>) -> (Self, &'static str) {
+        let (folder, origin) = match (explicit, from_env) {
+            (Some(p), _) => (p, "--assets"),
+            (None, Some(p)) => (p, "STVLA_ASSETS"),
+            (None, None) => return (Self::Folder(bundled_assets()), "the bundled assets"),
+        };
+        if folder.as_os_str() == PRIMITIVE {
+            (Self::Primitives, origin)
+        } else {
+            (Self::Folder(folder.to_path_buf()), origin)
         }
     }
 
@@ -45,9 +105,7 @@ impl AssetSource {
     pub fn describe(&self) -> String {
         match self {
             Self::Folder(p) => format!("assets: real meshes from {}", p.display()),
-            Self::Primitives => {
-                "assets: none found, primitive scene (boxes, plain background)".into()
-            }
+            Self::Primitives => "assets: primitive scene (boxes, plain background)".into(),
         }
     }
 }
@@ -232,6 +290,50 @@ pub fn load_background(source: &AssetSource, file: &str) -> Result<Option<st_cor
                 });
             }
             Ok(Some(img))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn the_bundled_assets_are_the_default_and_primitive_is_asked_for_by_name() {
+        let bundled = bundled_assets();
+        assert!(bundled.join("custom/info_bridge_custom_v0.json").is_file());
+        assert!(bundled.join("NOTICE.md").is_file() && bundled.join("LICENSE").is_file());
+        let default = AssetSource::checked(AssetSource::chosen(None, None)).unwrap();
+        assert_eq!(default, AssetSource::Folder(bundled.clone()));
+        let prim = Path::new(PRIMITIVE);
+        for (explicit, env) in [
+            (Some(prim), None),
+            (None, Some(prim)),
+            (Some(prim), Some(&*bundled)),
+        ] {
+            let got = AssetSource::checked(AssetSource::chosen(explicit, env)).unwrap();
+            assert_eq!(got, AssetSource::Primitives);
+        }
+        // --assets wins over the environment.
+        let got = AssetSource::checked(AssetSource::chosen(Some(&bundled), Some(prim))).unwrap();
+        assert_eq!(got, AssetSource::Folder(bundled));
+    }
+
+    #[test]
+    fn a_folder_without_the_layout_is_refused_naming_it_and_the_fix() {
+        let dir = tempfile::tempdir().unwrap();
+        let missing = dir.path().join("nope");
+        for (explicit, env, origin) in [
+            (Some(dir.path()), None, "--assets"),
+            (None, Some(missing.as_path()), "STVLA_ASSETS"),
+        ] {
+            let e = AssetSource::checked(AssetSource::chosen(explicit, env))
+                .unwrap_err()
+                .to_string();
+            let named = explicit.or(env).unwrap().display().to_string();
+            assert!(e.starts_with(origin) && e.contains(&named), "{e}");
+            assert!(e.contains("--assets primitive"), "{e}");
         }
     }
 }

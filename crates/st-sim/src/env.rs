@@ -154,7 +154,7 @@ pub struct EnvConfig {
 impl Default for EnvConfig {
     fn default() -> Self {
         Self {
-            assets: AssetSource::resolve(None),
+            assets: AssetSource::default_source(),
             width: 640,
             height: 480,
             render: true,

@@ -5,24 +5,21 @@ use std::path::{Path, PathBuf};
 
 use st_sim::{AssetSource, Env, EnvConfig};
 
-/// The real assets, or `None` (skip) when `../shared` is absent.
-pub fn assets() -> Option<PathBuf> {
-    st_core::shared::shared_asset("simpler_bridge")
+/// The real assets: the repository's bundled SimplerEnv subset.
+pub fn assets() -> PathBuf {
+    st_sim::assets::bundled_assets()
 }
 
 /// An env on the real assets.
-pub fn env(render: bool) -> Option<Env> {
-    let a = assets()?;
-    Some(
-        Env::new(EnvConfig {
-            assets: AssetSource::Folder(a),
-            width: 640,
-            height: 480,
-            render,
-            layouts: st_sim::LayoutSet::Canonical,
-        })
-        .unwrap(),
-    )
+pub fn env(render: bool) -> Env {
+    Env::new(EnvConfig {
+        assets: AssetSource::Folder(assets()),
+        width: 640,
+        height: 480,
+        render,
+        layouts: st_sim::LayoutSet::Canonical,
+    })
+    .unwrap()
 }
 
 /// Reads an 8-bit PNG as raw bytes.

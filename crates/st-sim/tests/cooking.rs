@@ -37,9 +37,7 @@ fn com_error(pieces: &[Vec<[f32; 3]>], cook: bool, want: [f64; 3]) -> f64 {
 
 #[test]
 fn pieces_and_centres_of_mass_match_physx() {
-    let Some(assets) = common::assets() else {
-        return;
-    };
+    let assets = common::assets();
     let models = [
         (Task::Eggplant, "source", "eggplant", 1),
         (Task::Spoon, "source", "bridge_spoon_generated_modified", 4),
@@ -88,9 +86,7 @@ fn pieces_and_centres_of_mass_match_physx() {
 
 #[test]
 fn long_axes_match_physx() {
-    let Some(assets) = common::assets() else {
-        return;
-    };
+    let assets = common::assets();
     // The axis of the smallest moment, the first of PhysX's principal frame for these two
     // (SAPIEN's `actor.inertia`: eggplant [2.78, 7.67, 7.59] e-6, spoon [2.70, 62.1, 62.3] e-6
     // kg m^2). The eggplant's is tilted 8.6 degrees from the mesh's x axis.
@@ -142,9 +138,7 @@ fn facet_distance(points: &[[f32; 3]], p: [f64; 3]) -> f64 {
 
 #[test]
 fn physx_planes_lie_below_the_cooked_drainboard() {
-    let Some(assets) = common::assets() else {
-        return;
-    };
+    let assets = common::assets();
     let pieces = load_collision_pieces(&assets.join("custom/models/sink/collision.obj")).unwrap();
     // The eggplant's resting vertex at our episode-2 unlock (session 12), in the sink's frame,
     // over the drainboard piece whose two top facets (0.9 degrees apart) PhysX merges into one

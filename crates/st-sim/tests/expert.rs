@@ -10,9 +10,7 @@ use st_sim::{AssetSource, Env, EnvConfig, LayoutSet, Task};
 #[test]
 #[ignore = "slow (96 episodes): run with --ignored; measured SR per task is in BENCHMARKS.md"]
 fn experts_reach_sr_090_on_every_task() {
-    let Some(mut env) = common::env(false) else {
-        return;
-    };
+    let mut env = common::env(false);
     let mut report = Vec::new();
     for task in Task::ALL {
         let (mut sr, mut gcs) = (0usize, 0usize);
@@ -35,9 +33,7 @@ fn experts_reach_sr_090_on_every_task() {
 
 #[test]
 fn experts_solve_one_episode_of_every_task() {
-    let Some(mut env) = common::env(false) else {
-        return;
-    };
+    let mut env = common::env(false);
     for (task, ep) in [
         (Task::Spoon, 0),
         (Task::Carrot, 0),
@@ -59,9 +55,7 @@ fn experts_solve_one_episode_of_every_task() {
 
 #[test]
 fn same_episode_and_seed_are_bit_identical() {
-    let Some(mut env) = common::env(true) else {
-        return;
-    };
+    let mut env = common::env(true);
     let a = run_expert(&mut env, Task::Carrot, 5, 7, None).unwrap();
     let o1 = env.render_frame().unwrap();
     let b = run_expert(&mut env, Task::Carrot, 5, 7, None).unwrap();
@@ -72,9 +66,7 @@ fn same_episode_and_seed_are_bit_identical() {
 
 #[test]
 fn noisy_expert_perturbs_the_sent_actions_and_labels_the_clean_ones() {
-    let Some(mut env) = common::env(false) else {
-        return;
-    };
+    let mut env = common::env(false);
     let clean = run_expert(&mut env, Task::Carrot, 1, 0, None).unwrap();
     let zero = run_noisy_expert(&mut env, Task::Carrot, 1, 0, 0.0, None).unwrap();
     for (c, z) in clean.steps.iter().zip(&zero.steps) {
@@ -191,18 +183,15 @@ fn bad_input_is_a_clear_error() {
 }
 
 /// An env on the real assets with the given layouts.
-fn real_env(layouts: LayoutSet) -> Option<Env> {
-    let a = common::assets()?;
-    Some(
-        Env::new(EnvConfig {
-            assets: AssetSource::Folder(a),
-            width: 64,
-            height: 48,
-            render: false,
-            layouts,
-        })
-        .unwrap(),
-    )
+fn real_env(layouts: LayoutSet) -> Env {
+    Env::new(EnvConfig {
+        assets: AssetSource::Folder(common::assets()),
+        width: 64,
+        height: 48,
+        render: false,
+        layouts,
+    })
+    .unwrap()
 }
 
 #[test]
@@ -218,9 +207,7 @@ fn reactive_expert_solves_canonical_random_and_perturbed_episodes() {
     ];
     let mut failed: Vec<(Task, String)> = Vec::new();
     for (name, layouts, perturb) in conditions {
-        let Some(mut env) = real_env(layouts) else {
-            return;
-        };
+        let mut env = real_env(layouts);
         for task in Task::ALL {
             for ep in 0..6 {
                 let rec = run_reactive_expert(&mut env, task, ep, 0, perturb, None).unwrap();
@@ -255,10 +242,8 @@ fn reactive_expert_is_bit_identical_and_labels_every_step() {
 
 #[test]
 fn random_layouts_settle_on_the_table_and_differ_from_canonical() {
-    let Some(mut rnd) = real_env(LayoutSet::Random { seed: 11 }) else {
-        return;
-    };
-    let mut canon = real_env(LayoutSet::Canonical).unwrap();
+    let mut rnd = real_env(LayoutSet::Random { seed: 11 });
+    let mut canon = real_env(LayoutSet::Canonical);
     for task in Task::ALL {
         canon.reset(task, 0, 0).unwrap();
         let c0 = canon.state().unwrap();

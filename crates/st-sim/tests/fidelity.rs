@@ -35,9 +35,7 @@ fn first_frames_match_the_reference_masks_and_depth() {
     let Some(root) = st_core::shared::shared_data("simpler_reference/initial") else {
         return;
     };
-    let Some(mut env) = common::env(true) else {
-        return;
-    };
+    let mut env = common::env(true);
     let mut failures = Vec::new();
     let mut all_ious = Vec::new();
     for task in Task::ALL {
@@ -79,9 +77,7 @@ fn replayed_reference_rollouts_track_the_tcp_and_the_success() {
     let Some(root) = st_core::shared::shared_data("simpler_reference/rollouts") else {
         return;
     };
-    let Some(mut env) = common::env(false) else {
-        return;
-    };
+    let mut env = common::env(false);
     let (mut agree_all, mut n_all) = (0usize, 0usize);
     for task in Task::ALL {
         let (mut agree, mut n) = (0usize, 0usize);

@@ -9,9 +9,7 @@ use st_sim::Task;
 
 #[test]
 fn cached_scenery_renders_the_same_frames() {
-    let Some(mut env) = common::env(false) else {
-        return;
-    };
+    let mut env = common::env(false);
     for task in Task::ALL {
         env.reset(task, 3, 0).unwrap();
         let s = env.state().unwrap();

@@ -26,9 +26,7 @@ fn first_frames_match_simplerenv_colours() {
     let Some(root) = st_core::shared::shared_data("simpler_reference/initial") else {
         return;
     };
-    let Some(mut env) = common::env(true) else {
-        return;
-    };
+    let mut env = common::env(true);
     let mut failures = Vec::new();
     let mut n = 0;
     for task in Task::ALL {

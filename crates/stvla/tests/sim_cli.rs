@@ -9,13 +9,13 @@ fn stvla() -> Command {
     Command::new(env!("CARGO_BIN_EXE_stvla"))
 }
 
-fn assets() -> Option<std::path::PathBuf> {
-    st_core::shared::shared_asset("simpler_bridge")
+fn assets() -> std::path::PathBuf {
+    st_sim::assets::bundled_assets()
 }
 
 #[test]
 fn render_writes_the_reference_formats() {
-    let Some(a) = assets() else { return };
+    let a = assets();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("r");
     let st = stvla()
@@ -47,7 +47,7 @@ fn render_writes_the_reference_formats() {
 
 #[test]
 fn replay_writes_reference_keys() {
-    let Some(a) = assets() else { return };
+    let a = assets();
     let dir = tempfile::tempdir().unwrap();
     let acts = dir.path().join("a.json");
     std::fs::write(

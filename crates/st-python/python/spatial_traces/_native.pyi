@@ -176,7 +176,9 @@ class Env:
         layouts: str = "canonical",
         seed: int = 0,
     ) -> None:
-        """``task``: spoon, carrot, stack, eggplant (or SimplerEnv's env names); ``layouts``
+        """``task``: spoon, carrot, stack, eggplant (or SimplerEnv's env names); ``assets``
+        SimplerEnv's asset folder (default ``$STVLA_ASSETS``, else the repository's bundled
+        ``assets/simpler_bridge``; ``"primitive"`` for primitive shapes); ``layouts``
         "canonical" (SimplerEnv's 24 episodes) or "random:SEED"."""
     def reset(
         self, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None

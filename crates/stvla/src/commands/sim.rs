@@ -14,8 +14,8 @@ use super::policy::{PolicySource, StVlaArgs};
 /// Arguments of `stvla sim`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Assets folder with ManiSkill2_real2sim's `data/` layout (default: `$STVLA_ASSETS`, then
-    /// `../shared/assets/simpler_bridge`, else a primitive scene).
+    /// Assets folder with ManiSkill2_real2sim's `data/` layout (default: `$STVLA_ASSETS`, else
+    /// the repository's bundled `assets/simpler_bridge`); `primitive` for a primitive scene.
     #[arg(long, global = true)]
     assets: Option<PathBuf>,
     /// Episode layouts: `canonical` (SimplerEnv's 24 per task) or `random:SEED` (drawn from a
@@ -156,7 +156,7 @@ pub(crate) fn env_config(
     assets: Option<&Path>,
     layouts: &str,
 ) -> anyhow::Result<EnvConfig> {
-    let source = AssetSource::resolve(assets);
+    let source = AssetSource::resolve(assets)?;
     let layouts = LayoutSet::parse(layouts)?;
     eprintln!("stvla {tool}: {}, {layouts} layouts", source.describe());
     Ok(EnvConfig {
