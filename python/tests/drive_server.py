@@ -33,6 +33,7 @@ def main() -> None:
         assert "infer_ms" in out["server_timing"], out
 
     policy = SimplerPolicy(host=host, port=port)
+    assert policy.send_depth is False, "the replay policy does not use depth"
     policy.reset("put carrot on plate")
     for i in range(steps):
         frame = rng.integers(0, 256, size=(480, 640, 3), dtype=np.uint8)

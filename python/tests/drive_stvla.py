@@ -6,7 +6,7 @@ Checks the metadata frame; one episode of STEPS frames (a square moving over a p
 Spatial Traces appear after the warm-up) through WebsocketClientPolicy; the same episode again
 after ``reset`` must give the same actions (per-episode state is reset, inference deterministic);
 a request without depth is refused with an error naming ``observation/depth``; then one episode
-through SimplerPolicy (``send_depth=True``). Prints ``ok``.
+through SimplerPolicy (which sends depth because the metadata says ``uses_depth``). Prints ``ok``.
 """
 
 import sys
@@ -64,7 +64,9 @@ def main() -> None:
     else:
         raise AssertionError("a request without depth was accepted")
 
-    policy = SimplerPolicy(host=host, port=port, send_depth=True)
+    # No send_depth: the adapter sends depth because the server's metadata says the policy uses it.
+    policy = SimplerPolicy(host=host, port=port)
+    assert policy.send_depth is True, policy.server_metadata
     policy.reset(PROMPT)
     for i in range(steps):
         image, depth = frame(i)

@@ -322,6 +322,14 @@ fn openpi_client_and_simpler_adapter_drive_the_server() {
     run_python(&py, "drive_server.py", server.port, 12);
 }
 
+#[test]
+fn run_simpler_eval_follows_simplerenvs_protocol_against_the_server() {
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let server = start_replay_server(dir.path(), 40);
+    run_python(&py, "drive_evaluator.py", server.port, 40);
+}
+
 fn tiny_checkpoint(dir: &Path) -> PathBuf {
     let ckpt = dir.join("tiny");
     let st = Command::new(env!("CARGO_BIN_EXE_stvla"))
