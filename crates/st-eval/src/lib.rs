@@ -6,15 +6,18 @@
 //! and are executed in order, and the episode is scored with the simulator's metrics.
 //! [`run::run_eval`] runs many episodes in parallel, resumably, and writes `eval_info.json`, the
 //! paper's table (`results.md`) and its bar chart (`chart.png`).
+//! [`shard`] splits a run over machines (`--shard K/N`) and merges the finished shards.
 
 pub mod chart;
 pub mod closed_loop;
 pub mod error;
 pub mod report;
 pub mod run;
+pub mod shard;
 pub mod video;
 
 pub use closed_loop::{policy_observation, run_episode};
 pub use error::EvalError;
 pub use report::{EpisodeResult, EvalInfo, Rates};
 pub use run::{run_eval, EvalPlan};
+pub use shard::{merge, Shard};

@@ -21,6 +21,7 @@ use crate::chart::{bar_chart, Bars};
 use crate::closed_loop::run_episode;
 use crate::error::{EvalError, Result};
 use crate::report::{results_table, EpisodeResult, EvalInfo};
+use crate::shard::Shard;
 use crate::video::Video;
 
 /// What to evaluate and where.
@@ -42,6 +43,9 @@ pub struct EvalPlan {
     pub needs_images: bool,
     /// The output folder.
     pub out: PathBuf,
+    /// Only this share of the (task, episode) pairs (`--shard K/N`); the run's `run` should
+    /// then carry [`Shard::describe`] as its `shard` block, for [`crate::shard::merge`].
+    pub shard: Option<Shard>,
     /// The policy and its settings (stored in `run.json`, compared on resume); its `label`
     /// string, when present, names the row of the table.
     pub run: serde_json::Value,
@@ -51,7 +55,7 @@ pub struct EvalPlan {
 /// and the total.
 pub type Progress<'a> = &'a (dyn Fn(&EpisodeResult, usize, usize, bool) + Sync);
 
-fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> {
+pub(crate) fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> {
     let text = serde_json::to_string_pretty(v).map_err(|e| EvalError::File {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -60,7 +64,7 @@ fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> {
     Ok(())
 }
 
-fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path).map_err(|e| EvalError::File {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -189,6 +193,9 @@ pub fn run_eval(
         .tasks
         .iter()
         .flat_map(|&t| plan.episodes.iter().map(move |&e| (t, e)))
+        .enumerate()
+        .filter(|(i, _)| plan.shard.is_none_or(|s| s.takes(*i)))
+        .map(|(_, p)| p)
         .collect();
     let total = all.len();
     let done = AtomicUsize::new(0);

@@ -385,3 +385,125 @@ fn the_shipped_default_checkpoint_runs_when_no_policy_is_named() {
     assert!(policy.ends_with("checkpoints/default"), "{policy}");
     assert_eq!(run["traces"], "c");
 }
+
+/// `eval_info.json` with its wall-clock fields zeroed (the only part a merge cannot reproduce).
+fn without_times(mut v: serde_json::Value) -> serde_json::Value {
+    fn zero(r: &mut serde_json::Value) {
+        for k in ["eval_s", "eval_ep_s"] {
+            r[k] = 0.into();
+        }
+    }
+    zero(&mut v["overall"]);
+    for r in v["per_task"].as_object_mut().unwrap().values_mut() {
+        zero(r);
+    }
+    for e in v["episodes"].as_array_mut().unwrap() {
+        e["wall_s"] = 0.into();
+    }
+    v
+}
+
+#[test]
+fn shards_merge_into_the_unsharded_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = |n: &str| tmp.path().join(n).to_str().unwrap().to_string();
+    let base = [
+        "eval",
+        "--policy",
+        "scripted",
+        "--tasks",
+        "carrot,stack",
+        "--episodes",
+        "0..3",
+        "--width",
+        "160",
+        "--height",
+        "120",
+        "--video-width",
+        "0",
+        "--out",
+    ];
+    let (ok, _, err) = stvla(&[&base[..], &[&dir("whole")]].concat());
+    assert!(ok, "{err}");
+    for k in 0..2 {
+        let (ok, _, err) = stvla(
+            &[
+                &base[..],
+                &[&dir(&format!("s{k}")), "--shard", &format!("{k}/2")],
+            ]
+            .concat(),
+        );
+        assert!(ok, "{err}");
+    }
+    // Shard 0 takes the pairs at even positions of (carrot 0, 1, 2, stack 0, 1, 2).
+    let s0: Vec<String> = std::fs::read_dir(tmp.path().join("s0/episodes"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    assert_eq!(s0, ["carrot_00", "carrot_02", "stack_01"]);
+
+    // Bad merges: one clear error each, nothing written.
+    let merged = dir("merged");
+    for (dirs, want) in [
+        (vec![dir("s0")], "shard 1/2 is missing"),
+        (vec![dir("s0"), dir("s0")], "are both shard 0/2"),
+        (vec![dir("s0"), dir("whole")], "not a shard's run"),
+    ] {
+        let args: Vec<&str> = ["eval", "merge"]
+            .into_iter()
+            .chain(dirs.iter().map(String::as_str))
+            .chain(["--out", &merged])
+            .collect();
+        let (ok, _, err) = stvla(&args);
+        assert!(!ok && err.contains(want), "{want}: {err}");
+        assert!(!Path::new(&merged).exists());
+    }
+    let other_seed = dir("s1_seed3");
+    let (ok, _, err) =
+        stvla(&[&base[..], &[&other_seed, "--shard", "1/2", "--seed", "3"]].concat());
+    assert!(ok, "{err}");
+    let (ok, _, err) = stvla(&["eval", "merge", &dir("s0"), &other_seed, "--out", &merged]);
+    assert!(!ok && err.contains("other settings"), "{err}");
+    let (ok, _, err) = stvla(&[&base[..], &[&dir("s3"), "--shard", "3/2"]].concat());
+    assert!(
+        !ok && err.contains("\"3/2\"") && err.contains("K must be below N"),
+        "{err}"
+    );
+
+    let (ok, stdout, err) = stvla(&["eval", "merge", &dir("s1"), &dir("s0"), "--out", &merged]);
+    assert!(ok, "{err}");
+    assert!(stdout.contains("mean: GCS"), "{stdout}");
+    let (whole, merged) = (tmp.path().join("whole"), tmp.path().join("merged"));
+    assert_eq!(without_times(info(&merged)), without_times(info(&whole)));
+    for f in ["results.md", "chart.png", "run.json"] {
+        assert_eq!(
+            std::fs::read(merged.join(f)).unwrap(),
+            std::fs::read(whole.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    for t in ["carrot", "stack"] {
+        for e in 0..3 {
+            let f = format!("episodes/{t}_{e:02}/steps.json");
+            assert_eq!(
+                std::fs::read(merged.join(&f)).unwrap(),
+                std::fs::read(whole.join(&f)).unwrap(),
+                "{f}"
+            );
+        }
+    }
+    // The merged folder is a finished run: evaluating into it again finds everything done.
+    let (ok, _, err) = stvla(&[&base[..], &[merged.to_str().unwrap()]].concat());
+    assert!(ok && err.matches("already done").count() == 6, "{err}");
+    let (ok, _, err) = stvla(&[
+        "eval",
+        "merge",
+        &dir("s0"),
+        &dir("s1"),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert!(!ok && err.contains("exists"), "{err}");
+}

@@ -360,6 +360,7 @@ fn rounds(s: &DaggerSettings, run: &Path, progress: bool) -> anyhow::Result<()> 
             jobs: 1,
             video_width: 0,
             out: dir.join("eval"),
+            shard: None,
             env,
         })?;
         done.push(RoundMetrics {

@@ -26,8 +26,8 @@ pub struct Args {
     /// Episodes run in parallel.
     #[arg(long, default_value_t = 2)]
     jobs: usize,
-    /// Assets folder (default: `$STVLA_ASSETS`, then `../shared/assets/simpler_bridge`, else
-    /// primitive scenes).
+    /// Assets folder (default: `$STVLA_ASSETS`, else the repository's bundled
+    /// `assets/simpler_bridge`); `primitive` for primitive scenes.
     #[arg(long)]
     assets: Option<PathBuf>,
     /// The point tracker of the Spatial Traces.
@@ -56,6 +56,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         jobs: a.jobs,
         video_width: IMAGE.0,
         out: a.out.clone(),
+        shard: None,
         env,
     })?;
     print_summary(&a.out, &info);

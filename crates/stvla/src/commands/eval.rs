@@ -1,5 +1,6 @@
 //! `stvla eval`: closed-loop evaluation in the simulator, with the paper's metrics, table and
-//! chart; `stvla eval sweep CONFIG.toml` runs several policies/settings into one table.
+//! chart; `stvla eval sweep CONFIG.toml` runs several policies/settings into one table; `--shard
+//! K/N` runs one machine's share and `stvla eval merge` combines the shards.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -7,7 +8,7 @@ use std::time::Instant;
 use anyhow::Context;
 use serde::Deserialize;
 use st_eval::run::{run_label, write_summary};
-use st_eval::{run_eval, EpisodeResult, EvalInfo, EvalPlan};
+use st_eval::{run_eval, EpisodeResult, EvalInfo, EvalPlan, Shard};
 use st_sim::EnvConfig;
 
 use super::policy::{default_checkpoint, PolicySource, StVlaArgs};
@@ -36,6 +37,16 @@ enum Cmd {
         /// `quantize`.
         config: PathBuf,
     },
+    /// Combine the finished folders of `stvla eval --shard K/N` (all N shards of one run) into
+    /// the folder one unsharded run writes.
+    Merge {
+        /// The shard folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// The merged folder (must not exist).
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 #[derive(clap::Args, Debug)]
@@ -63,6 +74,10 @@ struct RunArgs {
     /// Output folder; an interrupted run started again skips its finished episodes.
     #[arg(long, default_value = "out/eval")]
     out: PathBuf,
+    /// Run only share K (0-based) of N of the (task, episode) pairs, for N machines; `stvla
+    /// eval merge` combines the N folders (docs/sharded_eval.md).
+    #[arg(long)]
+    shard: Option<String>,
     /// Width of the per-episode GIFs with the traces drawn (0: no videos).
     #[arg(long, default_value_t = 320)]
     video_width: usize,
@@ -75,8 +90,8 @@ struct RunArgs {
     /// Camera image height.
     #[arg(long, default_value_t = 480)]
     height: usize,
-    /// Assets folder (default: `$STVLA_ASSETS`, then `../shared/assets/simpler_bridge`, else
-    /// primitive scenes).
+    /// Assets folder (default: `$STVLA_ASSETS`, else the repository's bundled
+    /// `assets/simpler_bridge`); `primitive` for primitive scenes.
     #[arg(long)]
     assets: Option<PathBuf>,
     /// Episode layouts: `canonical` (SimplerEnv's 24 per task, the benchmark) or `random:SEED`
@@ -89,6 +104,11 @@ struct RunArgs {
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         Some(Cmd::Sweep { config }) => sweep(&config),
+        Some(Cmd::Merge { dirs, out }) => {
+            let info = st_eval::merge(&dirs, &out)?;
+            print_summary(&out, &info);
+            Ok(())
+        }
         None => {
             let r = args.run;
             let policy = match r.policy.clone() {
@@ -108,6 +128,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 jobs: r.jobs,
                 video_width: r.video_width,
                 out: r.out.clone(),
+                shard: r.shard.as_deref().map(Shard::parse).transpose()?,
                 env,
             })?;
             print_summary(&r.out, &info);
@@ -136,6 +157,8 @@ pub(crate) struct Setting {
     pub video_width: usize,
     /// Output folder.
     pub out: PathBuf,
+    /// Only this share of the episodes.
+    pub shard: Option<Shard>,
     /// The simulator.
     pub env: EnvConfig,
 }
@@ -175,16 +198,23 @@ pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
         "jobs {}: expected 1 to {MAX_JOBS} parallel episodes",
         s.jobs
     );
+    let tasks = parse_tasks(&s.tasks)?;
+    let episodes = parse_episodes(&s.episodes, s.env.layouts)?;
+    if let Some(shard) = s.shard {
+        let names: Vec<&str> = tasks.iter().map(|t| t.alias()).collect();
+        run["shard"] = shard.describe(&names, &episodes);
+    }
     let factory = source.factory(&stvla)?;
     let plan = EvalPlan {
-        tasks: parse_tasks(&s.tasks)?,
-        episodes: parse_episodes(&s.episodes, s.env.layouts)?,
+        tasks,
+        episodes,
         seed: s.seed,
         jobs: s.jobs,
         video_width: s.video_width,
         env: s.env.clone(),
         needs_images: !matches!(source, PolicySource::Scripted),
         out: s.out.clone(),
+        shard: s.shard,
         run,
     };
     let t0 = Instant::now();
@@ -365,6 +395,7 @@ fn sweep(config: &Path) -> anyhow::Result<()> {
             jobs: file.jobs,
             video_width: file.video_width,
             out,
+            shard: None,
             env: env.clone(),
         })?;
         rows.push((run_label(&info.run), info));
