@@ -177,56 +177,136 @@ fn bad_tracker_settings_are_named() {
     assert!(err.contains("HxW"), "{err}");
 }
 
-/// Whether `python3` with torch and safetensors is available (the conversion needs it).
-fn python_with_torch() -> bool {
-    std::process::Command::new("python3")
-        .args(["-c", "import torch, safetensors"])
-        .output()
-        .is_ok_and(|o| o.status.success())
+/// A PyTorch checkpoint as `torch.save` writes it, without torch: a stored zip holding
+/// `archive/data.pkl` (pickle protocol 2, each tensor a `torch._utils._rebuild_tensor_v2` call on
+/// a persistent `FloatStorage`) and one little-endian storage file per tensor; the state_dict is
+/// the top-level dict, or under `wrap`.
+fn write_pth(path: &Path, tensors: &BTreeMap<String, Tensor>, wrap: Option<&str>) {
+    use std::io::Write;
+    fn text(p: &mut Vec<u8>, t: &str) {
+        p.push(b'X');
+        p.extend((t.len() as u32).to_le_bytes());
+        p.extend(t.as_bytes());
+    }
+    fn int(p: &mut Vec<u8>, v: usize) {
+        p.push(b'J');
+        p.extend(i32::try_from(v).unwrap().to_le_bytes());
+    }
+    fn ints(p: &mut Vec<u8>, vs: &[usize]) {
+        p.push(b'(');
+        for &v in vs {
+            int(p, v);
+        }
+        p.push(b't');
+    }
+    let mut pkl = vec![0x80, 2, b'}'];
+    if let Some(w) = wrap {
+        text(&mut pkl, w);
+        pkl.push(b'}');
+    }
+    pkl.push(b'(');
+    let mut storages = Vec::new();
+    for (i, (name, t)) in tensors.iter().enumerate() {
+        let dims = t.dims().to_vec();
+        let strides: Vec<usize> = (0..dims.len())
+            .map(|d| dims[d + 1..].iter().product())
+            .collect();
+        text(&mut pkl, name);
+        pkl.extend(b"ctorch._utils\n_rebuild_tensor_v2\n(");
+        pkl.push(b'(');
+        text(&mut pkl, "storage");
+        pkl.extend(b"ctorch\nFloatStorage\n");
+        text(&mut pkl, &i.to_string());
+        text(&mut pkl, "cpu");
+        int(&mut pkl, t.elem_count());
+        pkl.extend([b't', b'Q']);
+        int(&mut pkl, 0);
+        ints(&mut pkl, &dims);
+        ints(&mut pkl, &strides);
+        pkl.push(0x89);
+        pkl.extend(b"ccollections\nOrderedDict\n)R");
+        pkl.extend([b't', b'R']);
+        let values = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        storages.push(
+            values
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect::<Vec<u8>>(),
+        );
+    }
+    pkl.push(b'u');
+    if wrap.is_some() {
+        pkl.push(b's');
+    }
+    pkl.push(b'.');
+    let mut zip = zip::ZipWriter::new(std::fs::File::create(path).unwrap());
+    let opts = zip::write::SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Stored)
+        .large_file(true);
+    let mut put = |name: &str, bytes: &[u8]| {
+        zip.start_file(name, opts).unwrap();
+        zip.write_all(bytes).unwrap();
+    };
+    put("archive/data.pkl", &pkl);
+    put("archive/version", b"3\n");
+    for (i, bytes) in storages.iter().enumerate() {
+        put(&format!("archive/data/{i}"), bytes);
+    }
+    zip.finish().unwrap();
 }
 
 #[test]
-fn convert_cotracker_round_trips_a_pth() {
-    if !python_with_torch() {
-        st_core::shared::skip("python3 with torch and safetensors is not available");
-        return;
-    }
+fn convert_cotracker_reads_the_upstream_pth_without_python() {
     let tmp = tempfile::tempdir().unwrap();
-    let st = tmp.path().join("formula.safetensors");
-    write_weights(&st, None);
-    // A .pth as upstream ships it: {"model": state_dict}, here with DataParallel's `module.` prefix.
-    let pth = tmp.path().join("scaled_offline.pth");
-    let script = "import sys, torch\nfrom safetensors.torch import load_file\n\
-        sd = load_file(sys.argv[1])\n\
-        torch.save({'model': {'module.' + k: v for k, v in sd.items()}}, sys.argv[2])\n";
-    let o = std::process::Command::new("python3")
-        .args(["-c", script, p(&st), p(&pth)])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let out = tmp.path().join("converted.safetensors");
-    // The Python checked above, whatever STVLA_PYTHON names (CI's venv has no torch).
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_stvla"))
-        .env("STVLA_PYTHON", "python3")
-        .args(["model", "convert-cotracker", p(&pth), p(&out)])
-        .output()
-        .unwrap();
-    let (ok, stdout, err) = (
-        o.status.success(),
-        String::from_utf8_lossy(&o.stdout).into_owned(),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    );
-    assert!(ok, "{err}");
-    assert!(stdout.contains("188 CoTracker3 tensors"), "{stdout}");
-    let a = st_model::checkpoint::read_tensors(&st, &Device::Cpu).unwrap();
-    let b = st_model::checkpoint::read_tensors(&out, &Device::Cpu).unwrap();
-    assert_eq!(a.len(), b.len());
-    for (k, v) in &a {
-        let w = &b[k];
-        assert_eq!(v.dims(), w.dims(), "{k}");
-        assert_eq!(common::max_abs(v, w), 0.0, "{k}");
+    let cfg = CoTrackerConfig::fixture();
+    let weights: BTreeMap<String, Tensor> = formula_weights(&cfg, &Device::Cpu)
+        .unwrap()
+        .into_iter()
+        .collect();
+    // As upstream ships it: {"model": state_dict}, here with DataParallel's `module.` prefix;
+    // and a bare state_dict.
+    let prefixed: BTreeMap<String, Tensor> = weights
+        .iter()
+        .map(|(k, v)| (format!("module.{k}"), v.clone()))
+        .collect();
+    for (name, tensors, wrap) in [
+        ("wrapped", &prefixed, Some("model")),
+        ("bare", &weights, None),
+    ] {
+        let pth = tmp.path().join(format!("{name}.pth"));
+        write_pth(&pth, tensors, wrap);
+        let out = tmp.path().join(format!("{name}.safetensors"));
+        let (ok, stdout, err) = stvla(&["model", "convert-cotracker", p(&pth), p(&out)]);
+        assert!(ok, "{name}: {err}");
+        assert!(stdout.contains("188 CoTracker3 tensors"), "{stdout}");
+        let back = st_model::checkpoint::read_tensors(&out, &Device::Cpu).unwrap();
+        assert_eq!(back.len(), weights.len());
+        for (k, v) in &weights {
+            let w = &back[k];
+            assert_eq!(v.dims(), w.dims(), "{k}");
+            assert_eq!(common::max_abs(v, w), 0.0, "{k}");
+        }
     }
-    // A missing input is named.
+    // A tensor missing from the checkpoint is named; nothing is written.
+    let mut short = weights.clone();
+    short.remove("fnet.conv1.weight");
+    let pth = tmp.path().join("short.pth");
+    write_pth(&pth, &short, None);
+    let out = tmp.path().join("short.safetensors");
+    let (ok, _, err) = stvla(&["model", "convert-cotracker", p(&pth), p(&out)]);
+    assert!(
+        !ok && err.contains("fnet.conv1.weight") && err.contains("missing"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    // Not a PyTorch zip; a missing input: named.
+    let junk = tmp.path().join("junk.pth");
+    std::fs::write(&junk, b"not a zip").unwrap();
+    let (ok, _, err) = stvla(&["model", "convert-cotracker", p(&junk), p(&out)]);
+    assert!(
+        !ok && err.contains("junk.pth") && err.contains("PyTorch checkpoint"),
+        "{err}"
+    );
     let (ok, _, err) = stvla(&["model", "convert-cotracker", "/nonexistent.pth", p(&out)]);
     assert!(!ok);
     assert!(err.contains("/nonexistent.pth"), "{err}");

@@ -100,8 +100,8 @@ enum Command {
         json: bool,
     },
     /// Convert an upstream CoTracker3 checkpoint (`scaled_offline.pth`) to safetensors for
-    /// `--tracker cotracker3` (runs tools/convert/cotracker_pth_to_safetensors.py with
-    /// `$STVLA_PYTHON` or python3, which needs torch and safetensors), then checks every tensor.
+    /// `--tracker cotracker3`, checking every tensor against the offline model's layout (read
+    /// with candle's PyTorch pickle reader; no Python needed).
     ConvertCotracker {
         /// The upstream .pth file.
         input: PathBuf,
@@ -110,36 +110,16 @@ enum Command {
     },
 }
 
-/// The conversion script, embedded so the binary works from any directory.
-const COTRACKER_CONVERT_PY: &str =
-    include_str!("../../../../tools/convert/cotracker_pth_to_safetensors.py");
-
 /// `stvla model convert-cotracker`.
 fn convert_cotracker(input: &std::path::Path, output: &std::path::Path) -> anyhow::Result<()> {
     if !input.is_file() {
         bail!("{}: no such checkpoint file", input.display());
     }
-    let python = std::env::var("STVLA_PYTHON").unwrap_or_else(|_| "python3".into());
-    let status = std::process::Command::new(&python)
-        .arg("-c")
-        .arg(COTRACKER_CONVERT_PY)
-        .arg(input)
-        .arg(output)
-        .status()
-        .with_context(|| format!("running {python} (set STVLA_PYTHON to a Python with torch)"))?;
-    if !status.success() {
-        bail!(
-            "converting {} with {python} failed ({status}); it needs `pip install torch safetensors`",
-            input.display()
-        );
-    }
     let cfg = st_model::models::cotracker3::CoTrackerConfig::offline();
-    let tensors = st_model::models::cotracker3::load_weights(output, &cfg, &Device::Cpu)
-        .with_context(|| format!("checking the converted {}", output.display()))?;
+    let n = st_model::models::cotracker3::convert_pth(input, output, &cfg)?;
     println!(
-        "{}: {} CoTracker3 tensors checked against the offline model's layout",
-        output.display(),
-        tensors.len()
+        "{}: {n} CoTracker3 tensors checked against the offline model's layout",
+        output.display()
     );
     Ok(())
 }

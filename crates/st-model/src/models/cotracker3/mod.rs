@@ -28,7 +28,7 @@ use crate::error::{ModelError, Result};
 use corr::Level;
 pub use fnet::{resize_bilinear_align_corners, BasicEncoder};
 pub use updateformer::EfficientUpdateFormer;
-pub use weights::{formula_weights, load_weights, tensor_shapes};
+pub use weights::{convert_pth, formula_weights, load_weights, tensor_shapes};
 
 /// Settings of `CoTrackerThreeOffline` (field names as its constructor arguments).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

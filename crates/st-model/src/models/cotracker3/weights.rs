@@ -1,5 +1,6 @@
-//! The checkpoint layout of CoTracker3 (every `state_dict` name and shape, as upstream), loading
-//! a converted safetensors file with errors that name the tensor, and the deterministic
+//! The checkpoint layout of CoTracker3 (every `state_dict` name and shape, as upstream), the
+//! conversion of the upstream `.pth`, loading a converted safetensors file with errors that name
+//! the tensor, and the deterministic
 //! formula weights of the parity fixture (`shared/data/cotracker3_parity/README.md`).
 
 use std::collections::{BTreeMap, HashMap};
@@ -134,6 +135,48 @@ pub fn check_weights(
         out.insert(name, t.to_dtype(DType::F32)?);
     }
     Ok(out)
+}
+
+/// Converts an upstream CoTracker3 PyTorch checkpoint (`scaled_offline.pth`: the zip that
+/// `torch.save` writes, holding the `state_dict` itself or under `"model"`, names optionally
+/// prefixed `module.` as DataParallel saves them) into a safetensors file with the upstream
+/// names in f32, after checking every tensor against [`tensor_shapes`] (extra entries are left
+/// out). Read with candle's pickle reader: no Python. Returns the number of tensors written.
+///
+/// # Errors
+/// [`ModelError::Checkpoint`] naming the input and what is wrong (not a PyTorch zip, no tensors,
+/// a missing or misshaped tensor); write errors naming the output.
+pub fn convert_pth(input: &Path, output: &Path, cfg: &CoTrackerConfig) -> Result<usize> {
+    let err = |message: String| ModelError::Checkpoint {
+        dir: input.to_path_buf(),
+        message,
+    };
+    let read = |key: Option<&str>| {
+        candle_core::pickle::read_all_with_key(input, key).map_err(|e| {
+            err(format!(
+                "not a PyTorch checkpoint (the zip torch.save writes) with a state_dict: {e}"
+            ))
+        })
+    };
+    let mut tensors = read(None)?;
+    if tensors.is_empty() {
+        tensors = read(Some("model"))?;
+    }
+    if tensors.is_empty() {
+        return Err(err(
+            "no tensors: expected a state_dict, or a dict holding one under \"model\"".into(),
+        ));
+    }
+    let raw: HashMap<String, Tensor> = tensors
+        .into_iter()
+        .map(|(k, v)| match k.strip_prefix("module.") {
+            Some(rest) => (rest.to_string(), v),
+            None => (k, v),
+        })
+        .collect();
+    let checked: BTreeMap<String, Tensor> = check_weights(input, cfg, raw)?.into_iter().collect();
+    crate::checkpoint::write_tensors(output, &checked)?;
+    Ok(checked.len())
 }
 
 /// FNV-1a 64-bit hash of `bytes`.
