@@ -4,7 +4,7 @@
 //!
 //! Layout of the output folder:
 //! - `run.json`: the policy and settings; a rerun with other settings is refused;
-//! - `episodes/TASK_NN/{result.json, steps.json, episode.gif}`: per episode (`result.json` is
+//! - `episodes/TASK_NN/{result.json, steps.json, episode.gif|episode.mp4}`: per episode (`result.json` is
 //!   written last and marks the episode finished);
 //! - `eval_info.json`, `results.md`, `chart.png`: the run's summary.
 
@@ -22,7 +22,7 @@ use crate::closed_loop::run_episode;
 use crate::error::{EvalError, Result};
 use crate::report::{results_table, EpisodeResult, EvalInfo};
 use crate::shard::Shard;
-use crate::video::Video;
+use crate::video::{Video, VideoFormat};
 
 /// What to evaluate and where.
 #[derive(Clone, Debug)]
@@ -35,8 +35,10 @@ pub struct EvalPlan {
     pub seed: u64,
     /// Worker threads (episodes in parallel).
     pub jobs: usize,
-    /// Width of the episode GIFs; 0 writes none.
+    /// Width of the episode videos; 0 writes none.
     pub video_width: usize,
+    /// How the episode videos are written.
+    pub video_format: VideoFormat,
     /// The simulator (its `render` is switched on when the policy or the video needs images).
     pub env: EnvConfig,
     /// Whether the policy needs images (every policy but the scripted expert).
@@ -160,11 +162,13 @@ fn one_episode(
     };
     let mut video_path = None;
     if let Some(v) = video.filter(|v| !v.is_empty()) {
-        st_core::io::write_atomic(&dir.join("episode.gif"), &v.encode_gif(200)?)?;
+        let name = plan.video_format.file_name();
+        // 5 frames per second: the control rate.
+        v.write(&plan.video_format, &dir.join(name), 5)?;
         video_path = dir
             .strip_prefix(&plan.out)
             .ok()
-            .map(|d| d.join("episode.gif").display().to_string());
+            .map(|d| d.join(name).display().to_string());
     }
     write_json(&dir.join("steps.json"), &record)?;
     let result = EpisodeResult {

@@ -1,11 +1,70 @@
-//! Episode videos: the frames a policy saw, its traces drawn on them, as an animated GIF.
+//! Episode videos: the frames a policy saw, its traces drawn on them, as an animated GIF or, when
+//! an `ffmpeg` is found, as an MP4.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
 
 use st_core::Rgb8Image;
 use st_traces::{draw_traces_rgb, RgbRenderConfig, Trace};
 
 use crate::error::{EvalError, Result};
 
-/// Collects downscaled frames and encodes them as a looping GIF.
+/// How episode videos are written.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum VideoFormat {
+    /// Animated GIF (no external tool).
+    Gif,
+    /// MP4, encoded by this `ffmpeg` binary (its default codec for `.mp4`: H.264 where built in).
+    Mp4(PathBuf),
+}
+
+impl VideoFormat {
+    /// `auto` (MP4 when [`find_ffmpeg`] finds one, else GIF), `gif`, or `mp4` (an error without
+    /// an ffmpeg).
+    ///
+    /// # Errors
+    /// [`EvalError::Invalid`] for another word, or `mp4` with no ffmpeg.
+    pub fn parse(text: &str) -> Result<Self> {
+        match text {
+            "gif" => Ok(Self::Gif),
+            "auto" => Ok(find_ffmpeg().map_or(Self::Gif, Self::Mp4)),
+            "mp4" => find_ffmpeg().map(Self::Mp4).ok_or_else(|| {
+                EvalError::Invalid(
+                    "--video-format mp4 needs ffmpeg: none on PATH and STVLA_FFMPEG is not set \
+                     (apt-get install ffmpeg, or STVLA_FFMPEG=/path/to/ffmpeg); or use gif"
+                        .into(),
+                )
+            }),
+            other => Err(EvalError::Invalid(format!(
+                "--video-format {other:?}: expected auto, gif or mp4"
+            ))),
+        }
+    }
+
+    /// The episode video's file name.
+    #[must_use]
+    pub fn file_name(&self) -> &'static str {
+        match self {
+            Self::Gif => "episode.gif",
+            Self::Mp4(_) => "episode.mp4",
+        }
+    }
+}
+
+/// The `ffmpeg` to encode MP4 with: `$STVLA_FFMPEG` (empty or `none`: no MP4), else `ffmpeg` on
+/// `PATH`.
+#[must_use]
+pub fn find_ffmpeg() -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os("STVLA_FFMPEG") {
+        return (!p.is_empty() && p != "none").then(|| PathBuf::from(p));
+    }
+    std::env::split_paths(&std::env::var_os("PATH")?)
+        .map(|d| d.join("ffmpeg"))
+        .find(|p| p.is_file())
+}
+
+/// Collects downscaled frames and encodes them as a looping GIF or an MP4.
 #[derive(Debug)]
 pub struct Video {
     width: usize,
@@ -62,6 +121,78 @@ impl Video {
         self.frames.is_empty()
     }
 
+    /// Writes the video to `path` (atomically) in `format`, `fps` frames per second.
+    ///
+    /// # Errors
+    /// [`EvalError::Output`] when encoding fails (naming ffmpeg and its message).
+    pub fn write(self, format: &VideoFormat, path: &Path, fps: u32) -> Result<()> {
+        match format {
+            VideoFormat::Gif => {
+                st_core::io::write_atomic(path, &self.encode_gif(1000 / fps.max(1))?)?;
+                Ok(())
+            }
+            VideoFormat::Mp4(ffmpeg) => self.write_mp4(ffmpeg, path, fps),
+        }
+    }
+
+    /// Pipes the frames as raw RGB into `ffmpeg`, which writes a temporary file beside `path`
+    /// that is then renamed (frame sides padded to even numbers, as yuv420p needs).
+    fn write_mp4(self, ffmpeg: &Path, path: &Path, fps: u32) -> Result<()> {
+        let Some(first) = self.frames.first() else {
+            return Ok(());
+        };
+        let (w, h) = first.dimensions();
+        let tmp = path.with_extension("tmp.mp4");
+        let fail = |m: String| {
+            EvalError::Output(format!(
+                "encoding {} with {}: {m}",
+                path.display(),
+                ffmpeg.display()
+            ))
+        };
+        let mut child = Command::new(ffmpeg)
+            .args([
+                "-y",
+                "-loglevel",
+                "error",
+                "-f",
+                "rawvideo",
+                "-pix_fmt",
+                "rgb24",
+            ])
+            .args(["-s", &format!("{w}x{h}"), "-r", &fps.to_string(), "-i", "-"])
+            .args([
+                "-vf",
+                "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+                "-pix_fmt",
+                "yuv420p",
+            ])
+            .arg(&tmp)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| fail(e.to_string()))?;
+        if let Some(mut stdin) = child.stdin.take() {
+            for f in &self.frames {
+                let rgb: Vec<u8> = f.pixels().flat_map(|p| [p.0[0], p.0[1], p.0[2]]).collect();
+                if stdin.write_all(&rgb).is_err() {
+                    break; // ffmpeg stopped reading: its status and message say why
+                }
+            }
+        }
+        let out = child.wait_with_output().map_err(|e| fail(e.to_string()))?;
+        if !out.status.success() {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(fail(format!(
+                "{} ({})",
+                String::from_utf8_lossy(&out.stderr).trim(),
+                out.status
+            )));
+        }
+        std::fs::rename(&tmp, path).map_err(|e| fail(format!("moving the video into place: {e}")))
+    }
+
     /// The GIF bytes, `delay_ms` per frame.
     pub fn encode_gif(self, delay_ms: u32) -> Result<Vec<u8>> {
         let mut bytes = Vec::new();
@@ -102,5 +233,26 @@ mod tests {
         assert!(lit(&v.frames[1]) > 10);
         assert_eq!(v.frames[1].height(), 24);
         assert!(v.encode_gif(100).unwrap().starts_with(b"GIF8"));
+    }
+
+    #[test]
+    fn formats_parse_and_mp4_needs_an_encoder() {
+        assert_eq!(VideoFormat::parse("gif").unwrap(), VideoFormat::Gif);
+        assert!(VideoFormat::parse("webm")
+            .unwrap_err()
+            .to_string()
+            .contains("auto, gif or mp4"));
+        let bogus = VideoFormat::Mp4(PathBuf::from("/nonexistent/ffmpeg"));
+        let mut v = Video::new(16);
+        v.push(&Rgb8Image::new(32, 24), &[]).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let e = v
+            .write(&bogus, &dir.path().join("e.mp4"), 5)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("/nonexistent/ffmpeg") && e.contains("e.mp4"),
+            "{e}"
+        );
     }
 }

@@ -131,7 +131,7 @@ fn checkpoint_eval_writes_videos_and_sweeps_combine() {
     std::fs::write(
         &sweep,
         format!(
-            "out = {out:?}\ntasks = \"carrot\"\nepisodes = \"0\"\nvideo_width = 160\n\
+            "out = {out:?}\ntasks = \"carrot\"\nepisodes = \"0\"\nvideo_width = 160\nvideo_format = \"gif\"\n\
              [[run]]\nlabel = \"tiny C/15\"\npolicy = {ck:?}\ntraces = \"c\"\nbuffer = 15\n\
              trace_window = 10\n\
              [[run]]\nlabel = \"scripted\"\npolicy = \"scripted\"\n\
@@ -274,7 +274,7 @@ fn demo_runs_the_default_checkpoint_on_every_task() {
     let run = |default: &Path, out: &Path| {
         std::process::Command::new(env!("CARGO_BIN_EXE_stvla"))
             .env("STVLA_DEFAULT_CHECKPOINT", default)
-            .args(["demo", "--out"])
+            .args(["demo", "--video-format", "gif", "--out"])
             .arg(out)
             .output()
             .unwrap()
@@ -506,4 +506,103 @@ fn shards_merge_into_the_unsharded_run() {
         merged.to_str().unwrap(),
     ]);
     assert!(!ok && err.contains("exists"), "{err}");
+}
+
+/// An ffmpeg: `$STVLA_FFMPEG`, else on PATH, else the one imageio-ffmpeg ships in
+/// `$STVLA_PYTHON`'s environment (CI installs it there).
+fn ffmpeg() -> Option<String> {
+    if let Some(p) = std::env::var_os("STVLA_FFMPEG").filter(|p| !p.is_empty() && p != "none") {
+        return Some(p.to_string_lossy().into_owned());
+    }
+    if let Some(p) = st_eval::video::find_ffmpeg() {
+        return Some(p.to_string_lossy().into_owned());
+    }
+    let py = std::env::var("STVLA_PYTHON").unwrap_or_else(|_| "python3".into());
+    let o = std::process::Command::new(py)
+        .args([
+            "-c",
+            "import imageio_ffmpeg; print(imageio_ffmpeg.get_ffmpeg_exe())",
+        ])
+        .output()
+        .ok()?;
+    o.status
+        .success()
+        .then(|| String::from_utf8_lossy(&o.stdout).trim().to_string())
+}
+
+#[test]
+fn episode_videos_are_mp4_with_ffmpeg_and_gif_without() {
+    let tmp = tempfile::tempdir().unwrap();
+    let args = |out: &Path, format: &str| -> Vec<String> {
+        [
+            "eval",
+            "--policy",
+            "scripted",
+            "--tasks",
+            "carrot",
+            "--episodes",
+            "0",
+            "--width",
+            "160",
+            "--height",
+            "120",
+            "--video-width",
+            "160",
+            "--video-format",
+            format,
+            "--out",
+        ]
+        .iter()
+        .map(|s| (*s).to_string())
+        .chain([out.display().to_string()])
+        .collect()
+    };
+    let run = |out: &Path, format: &str, ffmpeg: &str| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_stvla"))
+            .args(args(out, format))
+            .env("STVLA_FFMPEG", ffmpeg)
+            .output()
+            .unwrap();
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    // No encoder: auto writes GIF, mp4 is refused naming what to install.
+    let (ok, err) = run(&tmp.path().join("gif"), "auto", "none");
+    assert!(ok, "{err}");
+    let v = info(&tmp.path().join("gif"));
+    assert_eq!(
+        v["overall"]["video_paths"][0],
+        "episodes/carrot_00/episode.gif"
+    );
+    let (ok, err) = run(&tmp.path().join("x"), "mp4", "none");
+    assert!(
+        !ok && err.contains("needs ffmpeg") && err.contains("STVLA_FFMPEG"),
+        "{err}"
+    );
+
+    let Some(ff) = ffmpeg() else {
+        assert!(
+            std::env::var("STVLA_REQUIRE_PYTHON").map_or(true, |v| v != "1"),
+            "STVLA_REQUIRE_PYTHON=1 but no ffmpeg (imageio-ffmpeg in STVLA_PYTHON's environment)"
+        );
+        st_core::shared::skip("no ffmpeg on PATH, in STVLA_FFMPEG or from imageio-ffmpeg");
+        return;
+    };
+    let out = tmp.path().join("mp4");
+    let (ok, err) = run(&out, "auto", &ff);
+    assert!(ok, "{err}");
+    let v = info(&out);
+    assert_eq!(
+        v["overall"]["video_paths"][0],
+        "episodes/carrot_00/episode.mp4"
+    );
+    let mp4 = std::fs::read(out.join("episodes/carrot_00/episode.mp4")).unwrap();
+    assert!(
+        mp4.len() > 1000 && &mp4[4..8] == b"ftyp",
+        "not an MP4: {} bytes",
+        mp4.len()
+    );
+    assert!(!out.join("episodes/carrot_00/episode.gif").exists());
 }

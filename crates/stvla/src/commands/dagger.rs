@@ -359,6 +359,7 @@ fn rounds(s: &DaggerSettings, run: &Path, progress: bool) -> anyhow::Result<()> 
             seed: 0,
             jobs: 1,
             video_width: 0,
+            video_format: st_eval::video::VideoFormat::Gif,
             out: dir.join("eval"),
             shard: None,
             env,

@@ -1,8 +1,10 @@
 //! `stvla demo`: the shipped default ST-VLA checkpoint on one episode of each task, with Spatial
-//! Traces (variant C, buffer 30): per-episode GIFs with the traces drawn, the paper's table and
-//! its chart.
+//! Traces (variant C, buffer 30): per-episode videos (GIF, or MP4 with ffmpeg) with the traces
+//! drawn, the paper's table and its chart.
 
 use std::path::PathBuf;
+
+use st_eval::video::VideoFormat;
 
 use super::eval::{evaluate, print_summary, Setting};
 use super::policy::{default_checkpoint, StVlaArgs};
@@ -33,6 +35,9 @@ pub struct Args {
     /// The point tracker of the Spatial Traces.
     #[command(flatten)]
     tracker: super::tracker::TrackerArgs,
+    /// Episode videos: `auto` (MP4 when ffmpeg is found, else GIF), `gif` or `mp4`.
+    #[arg(long, default_value = "auto")]
+    video_format: String,
 }
 
 /// Runs `stvla demo`.
@@ -41,6 +46,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         Some(p) => p,
         None => default_checkpoint()?,
     };
+    let video_format = VideoFormat::parse(&a.video_format)?;
+    let name = video_format.file_name();
     let mut env = env_config("demo", a.assets.as_deref(), "canonical")?;
     (env.width, env.height) = IMAGE;
     let info = evaluate(&Setting {
@@ -55,13 +62,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         seed: 0,
         jobs: a.jobs,
         video_width: IMAGE.0,
+        video_format,
         out: a.out.clone(),
         shard: None,
         env,
     })?;
     print_summary(&a.out, &info);
     println!(
-        "videos with the traces drawn: {}/episodes/*/episode.gif",
+        "videos with the traces drawn: {}/episodes/*/{name}",
         a.out.display()
     );
     Ok(())

@@ -8,6 +8,7 @@ use std::time::Instant;
 use anyhow::Context;
 use serde::Deserialize;
 use st_eval::run::{run_label, write_summary};
+use st_eval::video::VideoFormat;
 use st_eval::{run_eval, EpisodeResult, EvalInfo, EvalPlan, Shard};
 use st_sim::EnvConfig;
 
@@ -31,7 +32,7 @@ enum Cmd {
     /// Run every `[[run]]` of a TOML file into one combined table and chart.
     Sweep {
         /// The sweep file: top-level `out`, `tasks`, `episodes`, `seed`, `jobs`, `video_width`,
-        /// `width`, `height`, `assets` and `[[run]]` tables with `label`, `policy`, `traces`,
+        /// `video_format`, `width`, `height`, `assets` and `[[run]]` tables with `label`, `policy`, `traces`,
         /// `buffer`, `trace_window`, `no_ensemble`, `unnorm_key`, `depth` (observation or zoe),
         /// `tracker` (lk or cotracker3) with `tracker_weights` and `tracker_resolution`, and
         /// `quantize`.
@@ -78,9 +79,13 @@ struct RunArgs {
     /// eval merge` combines the N folders (docs/sharded_eval.md).
     #[arg(long)]
     shard: Option<String>,
-    /// Width of the per-episode GIFs with the traces drawn (0: no videos).
+    /// Width of the per-episode videos with the traces drawn (0: no videos).
     #[arg(long, default_value_t = 320)]
     video_width: usize,
+    /// Episode videos: `auto` (MP4 when ffmpeg is on PATH or `$STVLA_FFMPEG` names one, else
+    /// GIF), `gif` or `mp4`.
+    #[arg(long, default_value = "auto")]
+    video_format: String,
     /// Row name in the table (default: the policy).
     #[arg(long)]
     label: Option<String>,
@@ -127,6 +132,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 seed: r.seed,
                 jobs: r.jobs,
                 video_width: r.video_width,
+                video_format: VideoFormat::parse(&r.video_format)?,
                 out: r.out.clone(),
                 shard: r.shard.as_deref().map(Shard::parse).transpose()?,
                 env,
@@ -153,8 +159,10 @@ pub(crate) struct Setting {
     pub seed: u64,
     /// Parallel episodes.
     pub jobs: usize,
-    /// GIF width (0: none).
+    /// Video width (0: none).
     pub video_width: usize,
+    /// GIF or MP4.
+    pub video_format: VideoFormat,
     /// Output folder.
     pub out: PathBuf,
     /// Only this share of the episodes.
@@ -211,6 +219,7 @@ pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
         seed: s.seed,
         jobs: s.jobs,
         video_width: s.video_width,
+        video_format: s.video_format.clone(),
         env: s.env.clone(),
         needs_images: !matches!(source, PolicySource::Scripted),
         out: s.out.clone(),
@@ -267,6 +276,9 @@ struct SweepFile {
     jobs: usize,
     #[serde(default)]
     video_width: usize,
+    /// `auto` (default), `gif` or `mp4`.
+    #[serde(default = "auto")]
+    video_format: String,
     assets: Option<PathBuf>,
     #[serde(default = "width")]
     width: usize,
@@ -308,6 +320,9 @@ fn all() -> String {
     "all".into()
 }
 
+fn auto() -> String {
+    "auto".into()
+}
 fn canonical() -> String {
     "canonical".into()
 }
@@ -394,6 +409,7 @@ fn sweep(config: &Path) -> anyhow::Result<()> {
             seed: file.seed,
             jobs: file.jobs,
             video_width: file.video_width,
+            video_format: VideoFormat::parse(&file.video_format)?,
             out,
             shard: None,
             env: env.clone(),
