@@ -70,6 +70,21 @@ def run_cli(stvla: Path, *args: str, env=None) -> str:
     return r.stdout
 
 
+def track_with_cli(stvla: Path, tmp_path: Path, video: np.ndarray, queries: np.ndarray, *extra: str):
+    """`stvla track` on `video` (uint8 [T, H, W, 3], written as PNG frames) from `queries`
+    (float [N, 2]) with the `extra` arguments: its JSON output."""
+    from PIL import Image
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i, f in enumerate(video):
+        Image.fromarray(f).save(frames / f"{i:04d}.png")
+    (tmp_path / "q.json").write_text(json.dumps({"points": np.asarray(queries).tolist()}))
+    run_cli(stvla, "track", "--frames", str(frames), "--queries", str(tmp_path / "q.json"),
+            "--out", str(tmp_path / "t.json"), *extra)
+    return read_json(tmp_path / "t.json")
+
+
 def read_json(path: Path):
     return json.loads(Path(path).read_text())
 

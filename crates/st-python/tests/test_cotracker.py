@@ -8,11 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PIL import Image
-
 import spatial_traces as st
 
-from conftest import read_json, run_cli
+from conftest import read_json, track_with_cli
 
 M64 = (1 << 64) - 1
 
@@ -72,17 +70,10 @@ def formula_weights(shared: Path, tmp_path_factory) -> Path:
 
 
 def test_cotracker3_matches_stvla_track(tmp_path, bridge_frames, stvla, formula_weights):
-    frames = tmp_path / "frames"
-    frames.mkdir()
     video = bridge_frames[:6]
-    for i, f in enumerate(video):
-        Image.fromarray(f).save(frames / f"{i:04d}.png")
     queries = np.array([[320.0, 240.0], [100.5, 400.25], [600.0, 50.0]], np.float32)
-    (tmp_path / "q.json").write_text(json.dumps({"points": queries.tolist()}))
-    run_cli(stvla, "track", "--frames", str(frames), "--queries", str(tmp_path / "q.json"),
-            "--out", str(tmp_path / "t.json"), "--tracker", "cotracker3",
-            "--tracker-weights", str(formula_weights), "--tracker-resolution", "96x128")
-    cli = read_json(tmp_path / "t.json")
+    cli = track_with_cli(stvla, tmp_path, video, queries, "--tracker", "cotracker3",
+                         "--tracker-weights", str(formula_weights), "--tracker-resolution", "96x128")
     tracks, visible = st.track(video, queries, tracker="cotracker3", weights=formula_weights,
                                resolution=(96, 128))
     assert tracks.shape == (3, 6, 2) and visible.shape == (3, 6)

@@ -1,13 +1,12 @@
 """`SpatialTraces`, `track` and the drawing functions against the CLI on a real Bridge video."""
 
-import json
 
 import numpy as np
 import pytest
 from PIL import Image
 
 import spatial_traces as st
-from conftest import read_json, run_cli, standin_depth
+from conftest import read_json, run_cli, standin_depth, track_with_cli
 
 
 def test_step_matches_stvla_trace(tmp_path, bridge_frames, stvla):
@@ -55,16 +54,9 @@ def test_reset_and_seed_repeat_bit_identically(bridge_frames):
 
 
 def test_track_matches_stvla_track(tmp_path, bridge_frames, stvla):
-    frames = tmp_path / "frames"
-    frames.mkdir()
     video = bridge_frames[:10]
-    for i, f in enumerate(video):
-        Image.fromarray(f).save(frames / f"{i:04d}.png")
     queries = np.array([[320.0, 240.0], [100.5, 400.25], [600.0, 50.0]], np.float32)
-    (tmp_path / "q.json").write_text(json.dumps({"points": queries.tolist()}))
-    run_cli(stvla, "track", "--frames", str(frames), "--queries", str(tmp_path / "q.json"),
-            "--out", str(tmp_path / "t.json"))
-    cli = read_json(tmp_path / "t.json")
+    cli = track_with_cli(stvla, tmp_path, video, queries)
     tracks, visible = st.track(video, queries)
     assert tracks.shape == (3, 10, 2) and tracks.dtype == np.float32
     assert visible.shape == (3, 10) and visible.dtype == np.bool_
