@@ -97,13 +97,27 @@ fn run_and_record_in_primitive_mode() {
         .output()
         .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("wx250s.urdf"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("no-assets-here")
+            && err.contains("has no custom/ folder")
+            && err.contains("--assets primitive"),
+        "{err}"
+    );
     assert!(!dir.path().join("x").exists());
     let run_out = dir.path().join("run");
     let o = stvla()
-        .env("STVLA_ASSETS", "")
-        .env("STVLA_SHARED", dir.path())
-        .args(["sim", "run", "--task", "stack", "--episode", "1", "--out"])
+        .args([
+            "sim",
+            "--assets",
+            "primitive",
+            "run",
+            "--task",
+            "stack",
+            "--episode",
+            "1",
+            "--out",
+        ])
         .arg(&run_out)
         .output()
         .unwrap();
@@ -117,10 +131,10 @@ fn run_and_record_in_primitive_mode() {
     assert!(m["sr"].is_boolean() && m["gcs"].is_boolean());
     let store = dir.path().join("store");
     let o = stvla()
-        .env("STVLA_ASSETS", "")
-        .env("STVLA_SHARED", dir.path())
         .args([
             "sim",
+            "--assets",
+            "primitive",
             "record",
             "--tasks",
             "stack",
@@ -144,9 +158,16 @@ fn run_and_record_in_primitive_mode() {
     assert_eq!(ep.instruction, "stack the green block on the yellow block");
     // Appending noisy demonstrations, successful ones only.
     let o = stvla()
-        .env("STVLA_ASSETS", "")
-        .env("STVLA_SHARED", dir.path())
-        .args(["sim", "record", "--tasks", "carrot", "--episodes", "0,1"])
+        .args([
+            "sim",
+            "--assets",
+            "primitive",
+            "record",
+            "--tasks",
+            "carrot",
+            "--episodes",
+            "0,1",
+        ])
         .args(["--width", "64", "--height", "48", "--seed", "3"])
         .args(["--action-noise", "0.004", "--only-successful", "--out"])
         .arg(&store)
@@ -222,9 +243,15 @@ fn bad_input_fails_cleanly() {
     .unwrap();
     let out = dir.path().join("r.json");
     let o = stvla()
-        .env("STVLA_ASSETS", "")
-        .env("STVLA_SHARED", dir.path())
-        .args(["sim", "replay", "--task", "spoon", "--actions"])
+        .args([
+            "sim",
+            "--assets",
+            "primitive",
+            "replay",
+            "--task",
+            "spoon",
+            "--actions",
+        ])
         .arg(&acts)
         .arg("--out")
         .arg(&out)
