@@ -157,6 +157,16 @@ fn d_g_maxpos() -> usize {
 fn d_g_theta() -> f64 {
     10_000.0
 }
+/// Writes an integral value as a JSON integer (HF's `int`-typed fields), others as floats.
+fn integral_as_int<S: serde::Serializer>(v: &f64, s: S) -> std::result::Result<S::Ok, S::Error> {
+    // Integers up to 2^53 are exact in an f64.
+    if v.fract() == 0.0 && v.abs() <= 9_007_199_254_740_992.0 {
+        #[allow(clippy::cast_possible_truncation)]
+        s.serialize_i64(*v as i64)
+    } else {
+        s.serialize_f64(*v)
+    }
+}
 fn d_g_qpas() -> f64 {
     256.0
 }
@@ -206,8 +216,9 @@ pub struct Gemma2Config {
     /// RoPE base.
     #[serde(default = "d_g_theta")]
     pub rope_theta: f64,
-    /// Attention scores are scaled by `query_pre_attn_scalar^-0.5`.
-    #[serde(default = "d_g_qpas")]
+    /// Attention scores are scaled by `query_pre_attn_scalar^-0.5` (an integer in HF's
+    /// `Gemma2Config`, and written as one when integral: newer transformers refuse `256.0`).
+    #[serde(default = "d_g_qpas", serialize_with = "integral_as_int")]
     pub query_pre_attn_scalar: f64,
     /// Sliding window of alternate layers.
     #[serde(default = "d_g_window")]
@@ -586,5 +597,20 @@ mod tests {
         .to_string();
         assert!(err.contains("text_config.num_hidden_layers"), "{err}");
         assert!(err.contains("config.json"), "{err}");
+    }
+
+    #[test]
+    fn integral_floats_are_written_as_hf_integers() {
+        let mut g = Gemma2Config::spatialvla_4b();
+        let v = serde_json::to_value(&g).unwrap();
+        assert!(v["query_pre_attn_scalar"].is_i64(), "{v}");
+        assert_eq!(v["query_pre_attn_scalar"], 256);
+        let back: Gemma2Config = serde_json::from_value(v).unwrap();
+        assert_eq!(back, g);
+        g.query_pre_attn_scalar = 16.5;
+        assert_eq!(
+            serde_json::to_value(&g).unwrap()["query_pre_attn_scalar"],
+            16.5
+        );
     }
 }
