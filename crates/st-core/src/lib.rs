@@ -24,6 +24,7 @@ pub mod geometry;
 pub mod image;
 pub mod io;
 pub mod observation;
+pub mod progress;
 pub mod random;
 pub mod shared;
 

@@ -18,6 +18,6 @@ pub mod video;
 
 pub use closed_loop::{policy_observation, run_episode};
 pub use error::EvalError;
-pub use report::{EpisodeResult, EvalInfo, Rates};
+pub use report::{EpisodeResult, EvalInfo, Rates, TaskMetrics, TaskRates, TASK_GROUP};
 pub use run::{run_eval, EvalPlan};
 pub use shard::{merge, Shard};

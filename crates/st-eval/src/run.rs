@@ -178,6 +178,7 @@ fn one_episode(
         gcs: record.score.grasped,
         sr: record.score.success,
         steps: record.steps.len(),
+        success_steps: record.steps.iter().filter(|s| s.flags.success).count(),
         wall_s: t0.elapsed().as_secs_f64(),
         video: video_path,
     };

@@ -172,7 +172,7 @@ async fn ws_handler(
 ) -> Response {
     if let Err(why) = check_origin(&headers, &state.cfg.allowed_origins) {
         if state.cfg.log {
-            eprintln!("stvla serve: {peer}: {why}");
+            tracing::warn!("stvla serve: {peer}: {why}");
         }
         return (StatusCode::FORBIDDEN, why).into_response();
     }
@@ -182,7 +182,7 @@ async fn ws_handler(
             state.cfg.max_connections
         );
         if state.cfg.log {
-            eprintln!("stvla serve: {peer}: refused: {why}");
+            tracing::warn!("stvla serve: {peer}: refused: {why}");
         }
         return (StatusCode::SERVICE_UNAVAILABLE, why).into_response();
     };
@@ -224,7 +224,7 @@ async fn connection(mut socket: WebSocket, peer: SocketAddr, state: AppState) {
             End::TooBig(e) => format!("closed with 1009: {e}"),
             End::Error(e) => format!("error: {e}"),
         };
-        eprintln!(
+        tracing::info!(
             "stvla serve: connection {id} from {peer}: {requests} requests in {:.1} s, {how}",
             started.elapsed().as_secs_f64()
         );
@@ -381,7 +381,7 @@ pub fn run_until_ctrl_c(
         println!("listening on ws://{addr} (health: http://{addr}/healthz)");
         let shutdown = async {
             let _ = tokio::signal::ctrl_c().await;
-            eprintln!("stvla serve: shutting down");
+            tracing::info!("stvla serve: shutting down");
         };
         serve(listener, factory, cfg, shutdown).await
     })

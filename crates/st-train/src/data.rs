@@ -361,13 +361,13 @@ pub fn store_dir(cfg: &TrainConfig, run: &Path) -> Result<PathBuf> {
             cfg.data.display()
         )));
     };
-    eprintln!(
+    tracing::info!(
         "converting the RLDS dataset {} into the episode store {}",
         cfg.data.display(),
         converted.display()
     );
     let n = rlds_to_store(&ds, &RldsOptions::default(), &converted)?;
-    eprintln!("{n} episodes converted");
+    tracing::info!("{n} episodes converted");
     Ok(converted)
 }
 

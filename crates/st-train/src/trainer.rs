@@ -615,17 +615,7 @@ impl Trainer {
     pub fn train(&mut self, opts: RunOptions) -> Result<TrainSummary> {
         let total = self.total_steps();
         let spe = self.steps_per_epoch().max(1);
-        let bar = if opts.progress {
-            indicatif::ProgressBar::new(total)
-        } else {
-            indicatif::ProgressBar::hidden()
-        };
-        bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}<{eta_precise}]",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
+        let bar = st_core::progress::bar(Some(total), "steps", opts.progress);
         bar.set_position(self.step);
         let metrics_path = self.run.join("metrics.jsonl");
         if self.step == 0 && self.val_history.is_empty() && !self.data.val.is_empty() {

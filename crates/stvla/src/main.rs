@@ -1,6 +1,7 @@
 //! `stvla`: the spatial-traces command-line program.
 
 mod commands;
+mod logging;
 
 /// jemalloc, built to keep freed pages (`.cargo/config.toml`): the models re-allocate large
 /// tensors every layer, and glibc's fresh mappings cost page faults each time.
@@ -13,6 +14,12 @@ use clap::{Parser, Subcommand};
 #[derive(Parser, Debug)]
 #[command(name = "stvla", version, about, long_about = None)]
 struct Cli {
+    /// More log output (`-v`: debug, `-vv`: trace); `RUST_LOG` overrides.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
+    /// Only warnings and errors, and no progress bars.
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -43,6 +50,7 @@ enum Command {
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
+    logging::init(cli.verbose, cli.quiet);
     let result = match cli.command {
         Command::Demo(a) => commands::demo::run(a),
         Command::Trace(a) => commands::trace::run(a),

@@ -244,12 +244,22 @@ fn stats_match_numpy() {
     let fx = fixture();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("stats.json");
-    let (ok, _, err) = stvla(&["data", "stats", p(&src), "--out", p(&out)]);
+    let (ok, text, err) = stvla(&["data", "stats", p(&src), "--out", p(&out), "--json"]);
     assert!(ok, "{err}");
     let v: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     let e = &v["bridge_dataset/1.0.0"];
     assert_eq!(e["num_transitions"], 200);
     assert_eq!(e["num_trajectories"], 25);
+    // `--json`: the summary, and nothing else, on stdout.
+    let summary: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(
+        (
+            &summary["key"],
+            &summary["num_transitions"],
+            &summary["skipped_records"]
+        ),
+        (&"bridge_dataset/1.0.0".into(), &200.into(), &0.into())
+    );
     assert_eq!(
         e["action"]["mask"],
         serde_json::json!([true, true, true, true, true, true, false])
@@ -334,18 +344,18 @@ fn export_and_seeded_sample() {
             seed,
             "--out",
             p(&out),
+            "--json",
         ]);
         assert!(ok, "{err}");
         let st = st_data::EpisodeStore::open(&out).unwrap();
         assert_eq!(st.len(), 5);
-        // The records the episodes came from, as the exported metadata names them.
+        let summary: Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(summary["written"], 5);
+        // The records the episodes came from, as the exported metadata names them, and the
+        // positions the summary says were picked.
         (0..5)
             .map(|i| st.read_episode(i).unwrap().meta.extra["record"].clone())
-            .chain(
-                text.lines()
-                    .filter(|l| l.starts_with("picked"))
-                    .map(String::from),
-            )
+            .chain(std::iter::once(summary["picked"].to_string()))
             .collect::<Vec<_>>()
     };
     let a = sample("0", "a");

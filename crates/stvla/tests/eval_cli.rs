@@ -14,6 +14,14 @@ fn info(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("eval_info.json")).unwrap()).unwrap()
 }
 
+/// The `per_task` entry of `task` in an `eval_info.json` (LeRobot's list).
+fn task<'a>(v: &'a serde_json::Value, task: &str) -> &'a serde_json::Value {
+    v["per_task"]
+        .as_array()
+        .and_then(|a| a.iter().find(|r| r["task"] == task))
+        .unwrap_or_else(|| panic!("no per_task entry for {task}: {}", v["per_task"]))
+}
+
 /// The per-episode outcomes without their timings.
 fn outcomes(v: &serde_json::Value) -> Vec<(String, u64, bool, bool, u64)> {
     v["episodes"]
@@ -53,14 +61,24 @@ fn scripted_eval_reports_resumes_and_parallelises() {
     assert_eq!(v["overall"]["n_episodes"], 4);
     // The known outcome: the scripted expert solves these episodes.
     for t in ["carrot", "spoon"] {
-        let r = &v["per_task"][t];
+        let r = task(&v, t);
         assert_eq!(r["n_episodes"], 2);
         assert_eq!(
             (r["gcs"].as_f64(), r["sr"].as_f64()),
             (Some(1.0), Some(1.0)),
             "{t}: {r}"
         );
+        // LeRobot's shape: per-episode lists, one reward per success step.
+        assert_eq!(r["task_group"], "simpler_bridge");
+        assert_eq!(r["metrics"]["successes"], serde_json::json!([true, true]));
+        assert_eq!(r["metrics"]["max_rewards"], serde_json::json!([1.0, 1.0]));
+        assert!(
+            r["metrics"]["sum_rewards"][0].as_f64().unwrap() >= 1.0,
+            "{r}"
+        );
     }
+    assert_eq!(v["overall"]["pc_success"], 100.0);
+    assert_eq!(v["per_group"]["simpler_bridge"]["n_episodes"], 4);
     let md = std::fs::read_to_string(a.join("results.md")).unwrap();
     assert!(
         md.contains("| scripted |") && md.contains("Carrot GCS"),
@@ -81,6 +99,18 @@ fn scripted_eval_reports_resumes_and_parallelises() {
     );
     let resumed = info(&a);
     assert_eq!(resumed["overall"]["n_episodes"], 6);
+    // `-q --json`: no log lines; on stdout exactly what eval_info.json holds.
+    let (ok, out, err) = stvla(
+        &[
+            &["-q"][..],
+            &base[..],
+            &["--episodes", "0..3", "--json", "--out", a_s],
+        ]
+        .concat(),
+    );
+    assert!(ok && !err.contains("already done"), "{err}");
+    let printed: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(printed, info(&a));
 
     // The same run from scratch with two jobs gives the same numbers.
     let b = tmp.path().join("b");
@@ -296,7 +326,7 @@ fn demo_runs_the_default_checkpoint_on_every_task() {
     let v = info(&out);
     assert_eq!(v["overall"]["n_episodes"], 4);
     for t in ["spoon", "carrot", "stack", "eggplant"] {
-        assert_eq!(v["per_task"][t]["n_episodes"], 1, "{t}");
+        assert_eq!(task(&v, t)["n_episodes"], 1, "{t}");
         assert!(
             out.join(format!("episodes/{t}_00/episode.gif")).is_file(),
             "{t}"
@@ -394,7 +424,10 @@ fn without_times(mut v: serde_json::Value) -> serde_json::Value {
         }
     }
     zero(&mut v["overall"]);
-    for r in v["per_task"].as_object_mut().unwrap().values_mut() {
+    for r in v["per_group"].as_object_mut().unwrap().values_mut() {
+        zero(r);
+    }
+    for r in v["per_task"].as_array_mut().unwrap() {
         zero(r);
     }
     for e in v["episodes"].as_array_mut().unwrap() {

@@ -279,7 +279,7 @@ fn rounds(s: &DaggerSettings, run: &Path, progress: bool) -> anyhow::Result<()> 
         let beta = s.beta * s.beta_decay.powi(i32::try_from(r - 1).unwrap_or(i32::MAX));
         let lo = s.first_episode + (r - 1) * s.episodes;
         let episodes = format!("{lo}..{}", lo + s.episodes);
-        eprintln!(
+        tracing::info!(
             "DAgger round {r}/{}: rollouts {episodes} of {} with beta {beta}",
             s.rounds,
             policy.display()
@@ -306,6 +306,7 @@ fn rounds(s: &DaggerSettings, run: &Path, progress: bool) -> anyhow::Result<()> 
                     policy: Some(policy.display().to_string()),
                     beta,
                     stvla: learner_args(s, seed)?,
+                    json: false,
                 },
             )?;
             write_json(
@@ -375,11 +376,11 @@ fn rounds(s: &DaggerSettings, run: &Path, progress: bool) -> anyhow::Result<()> 
             per_task: info
                 .per_task
                 .iter()
-                .map(|(k, v)| (k.clone(), [v.gcs, v.sr]))
+                .map(|t| (t.task.clone(), [t.rates.gcs, t.rates.sr]))
                 .collect(),
         });
         write_rounds(run, &done)?;
-        eprintln!(
+        tracing::info!(
             "DAgger round {r}: held-out GCS {:.1} %, SR {:.1} %",
             100.0 * info.mean_over_tasks[0],
             100.0 * info.mean_over_tasks[1]

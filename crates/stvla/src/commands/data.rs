@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
 use serde::Serialize;
+use st_core::progress::ProgressBar;
 use st_data::rlds::{for_each_episode, write_episodes, DecodeImages, RldsOptions};
 use st_data::stats::{write_statistics, StatsAccumulator};
 use st_data::store::{sample_indices, EpisodeStore};
@@ -96,6 +97,9 @@ enum DataCommand {
         /// Key of the entry (default: the dataset name and version, e.g. `bridge_dataset/1.0.0`).
         #[arg(long)]
         name: Option<String>,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
     },
     /// Export episodes to an episode store (PNG frames + JSON, to look at or train on).
     Export {
@@ -107,6 +111,9 @@ enum DataCommand {
         /// Export at most this many episodes.
         #[arg(long)]
         limit: Option<usize>,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
     },
     /// Export a seeded random subset of episodes to an episode store.
     Sample {
@@ -121,7 +128,26 @@ enum DataCommand {
         /// Output store folder (must not hold a store yet).
         #[arg(long)]
         out: PathBuf,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
     },
+}
+
+/// A bar over the episodes of a source: `len` when known (a store's count, or what the
+/// dataset's `dataset_info.json` says), a counting spinner otherwise.
+fn episode_bar(len: Option<u64>) -> ProgressBar {
+    st_core::progress::bar(len, "episodes", true)
+}
+
+/// Prints `summary` as JSON when asked, else `text`.
+fn print_summary(json: bool, summary: &serde_json::Value, text: &str) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(summary)?);
+    } else {
+        println!("{text}");
+    }
+    Ok(())
 }
 
 /// One line of `stvla data info --json`.
@@ -197,25 +223,34 @@ fn for_each_trajectory(
 ) -> Result<u64> {
     if is_store(&src.path) {
         let store = EpisodeStore::open(&src.path)?;
+        let bar = episode_bar(Some(store.len() as u64));
         for i in 0..store.len() {
             let ep = store.read_episode(i)?;
             f(i, &ep.actions(), &ep.states());
+            bar.inc(1);
         }
+        bar.finish_and_clear();
         return Ok(0);
     }
     let ds = TfdsDataset::open(&src.path, &src.split)?;
     let opts = rlds_options(src, DecodeImages::None);
-    Ok(for_each_episode(&ds, &opts, src.skip_corrupt, |i, e| {
+    let bar = episode_bar(ds.expected_episodes());
+    let skipped = for_each_episode(&ds, &opts, src.skip_corrupt, |i, e| {
         f(i, &e.actions, &e.states);
+        bar.inc(1);
         Ok(true)
-    })?)
+    });
+    bar.finish_and_clear();
+    Ok(skipped?)
 }
 
 fn info(src: &SourceArgs) -> Result<InfoReport> {
     let mut episodes = Vec::new();
     let skipped = if is_store(&src.path) {
         let store = EpisodeStore::open(&src.path)?;
+        let bar = episode_bar(Some(store.len() as u64));
         for i in 0..store.len() {
+            bar.inc(1);
             let ep = store.read_episode(i)?;
             let e = &store.entries()[i];
             episodes.push(summary(
@@ -228,11 +263,14 @@ fn info(src: &SourceArgs) -> Result<InfoReport> {
                 &ep.states(),
             ));
         }
+        bar.finish_and_clear();
         0
     } else {
         let ds = TfdsDataset::open(&src.path, &src.split)?;
         let opts = rlds_options(src, DecodeImages::First);
-        for_each_episode(&ds, &opts, src.skip_corrupt, |i, e| {
+        let bar = episode_bar(ds.expected_episodes());
+        let skipped = for_each_episode(&ds, &opts, src.skip_corrupt, |i, e| {
+            bar.inc(1);
             episodes.push(summary(
                 i,
                 e.file_path.clone(),
@@ -243,7 +281,9 @@ fn info(src: &SourceArgs) -> Result<InfoReport> {
                 &e.states,
             ));
             Ok(true)
-        })?
+        });
+        bar.finish_and_clear();
+        skipped?
     };
     Ok(InfoReport {
         total_episodes: episodes.len(),
@@ -290,7 +330,13 @@ fn print_info(r: &InfoReport) {
     );
 }
 
-fn stats(src: &SourceArgs, targets: &TargetArgs, out: &Path, name: Option<&str>) -> Result<()> {
+fn stats(
+    src: &SourceArgs,
+    targets: &TargetArgs,
+    out: &Path,
+    name: Option<&str>,
+    json: bool,
+) -> Result<()> {
     let cfg = targets.config();
     let mut acc = StatsAccumulator::new();
     let mut err = None;
@@ -310,44 +356,79 @@ fn stats(src: &SourceArgs, targets: &TargetArgs, out: &Path, name: Option<&str>)
         None => TfdsDataset::open(&src.path, &src.split)?.source_name(),
     };
     write_statistics(out, &key, &stats)?;
-    println!(
-        "{}: statistics of {} transitions from {} episodes ({} skipped or lost) as `{key}`",
-        out.display(),
-        stats.num_transitions,
-        stats.num_trajectories,
-        skipped
-    );
-    Ok(())
+    print_summary(
+        json,
+        &serde_json::json!({"out": out, "key": key, "num_transitions": stats.num_transitions,
+            "num_trajectories": stats.num_trajectories, "skipped_records": skipped}),
+        &format!(
+            "{}: statistics of {} transitions from {} episodes ({} skipped or lost) as `{key}`",
+            out.display(),
+            stats.num_transitions,
+            stats.num_trajectories,
+            skipped
+        ),
+    )
 }
 
 /// Streams episodes of the source whose position passes `keep` into a new store.
-fn export(src: &SourceArgs, out: &Path, keep: impl Fn(usize) -> bool, limit: usize) -> Result<()> {
+/// Returns `(written, skipped)`.
+fn export(
+    src: &SourceArgs,
+    out: &Path,
+    keep: impl Fn(usize) -> bool,
+    limit: usize,
+) -> Result<(usize, u64)> {
     let mut store = EpisodeStore::create(out)?;
-    let (written, skipped) = if is_store(&src.path) {
+    if is_store(&src.path) {
         let from = EpisodeStore::open(&src.path)?;
+        let bar = episode_bar(Some(from.len() as u64));
         let mut n = 0usize;
         for i in (0..from.len()).filter(|&i| keep(i)).take(limit) {
             store.write_episode(&from.read_episode(i)?)?;
             n += 1;
+            bar.set_position(i as u64 + 1);
         }
-        (n, 0)
-    } else {
-        let ds = TfdsDataset::open(&src.path, &src.split)?;
-        write_episodes(
-            &ds,
-            &rlds_options(src, DecodeImages::None),
-            src.skip_corrupt,
-            &mut store,
-            keep,
-            limit,
-            |err| eprintln!("stvla: skipping {err}"),
-        )?
-    };
-    println!(
-        "{}: wrote {written} episodes ({skipped} skipped or lost)",
-        out.display()
+        bar.finish_and_clear();
+        return Ok((n, 0));
+    }
+    let ds = TfdsDataset::open(&src.path, &src.split)?;
+    let bar = episode_bar(ds.expected_episodes());
+    let done = write_episodes(
+        &ds,
+        &rlds_options(src, DecodeImages::None),
+        src.skip_corrupt,
+        &mut store,
+        |i| {
+            bar.set_position(i as u64 + 1);
+            keep(i)
+        },
+        limit,
+        |err| tracing::warn!("skipping {err}"),
     );
-    Ok(())
+    bar.finish_and_clear();
+    Ok(done?)
+}
+
+/// The summary of an export; `picked`: the positions a sample chose.
+fn print_export(
+    out: &Path,
+    (written, skipped): (usize, u64),
+    picked: Option<&[usize]>,
+    json: bool,
+) -> Result<()> {
+    let mut summary =
+        serde_json::json!({"out": out, "written": written, "skipped_records": skipped});
+    if let Some(p) = picked {
+        summary["picked"] = p.into();
+    }
+    print_summary(
+        json,
+        &summary,
+        &format!(
+            "{}: wrote {written} episodes ({skipped} skipped or lost)",
+            out.display()
+        ),
+    )
 }
 
 /// Runs `stvla data`.
@@ -368,30 +449,41 @@ pub fn run(args: Args) -> Result<()> {
             out,
             force,
             name,
+            json,
         } => {
             if out.exists() && !force {
                 bail!("{}: exists; pass --force to overwrite it", out.display());
             }
-            stats(&src, &targets, &out, name.as_deref())
+            stats(&src, &targets, &out, name.as_deref(), json)
         }
-        DataCommand::Export { src, out, limit } => {
-            export(&src, &out, |_| true, limit.unwrap_or(usize::MAX))
+        DataCommand::Export {
+            src,
+            out,
+            limit,
+            json,
+        } => {
+            let done = export(&src, &out, |_| true, limit.unwrap_or(usize::MAX))?;
+            print_export(&out, done, None, json)
         }
         DataCommand::Sample {
             src,
             episodes,
             seed,
             out,
+            json,
         } => {
             let mut total = 0usize;
             for_each_trajectory(&src, |_, _, _| total += 1)?;
             let picked = sample_indices(total, episodes, seed)
                 .with_context(|| format!("sampling from {}", src.path.display()))?;
-            println!(
-                "picked {} of {total} episodes with seed {seed}: {picked:?}",
-                picked.len()
-            );
-            export(&src, &out, |i| picked.binary_search(&i).is_ok(), usize::MAX)
+            if !json {
+                println!(
+                    "picked {} of {total} episodes with seed {seed}: {picked:?}",
+                    picked.len()
+                );
+            }
+            let done = export(&src, &out, |i| picked.binary_search(&i).is_ok(), usize::MAX)?;
+            print_export(&out, done, Some(&picked), json)
         }
     }
 }

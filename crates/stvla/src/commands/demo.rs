@@ -67,7 +67,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         shard: None,
         env,
     })?;
-    print_summary(&a.out, &info);
+    print_summary(&a.out, &info, false)?;
     println!(
         "videos with the traces drawn: {}/episodes/*/{name}",
         a.out.display()

@@ -47,6 +47,9 @@ enum Cmd {
         /// The merged folder (must not exist).
         #[arg(long)]
         out: PathBuf,
+        /// Print the merged `eval_info.json` instead of the table.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -103,16 +106,18 @@ struct RunArgs {
     /// (held-out layouts drawn from a region covering SimplerEnv's; any episode id).
     #[arg(long, default_value = "canonical")]
     layouts: String,
+    /// Print the run's `eval_info.json` instead of the table.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Runs `stvla eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         Some(Cmd::Sweep { config }) => sweep(&config),
-        Some(Cmd::Merge { dirs, out }) => {
+        Some(Cmd::Merge { dirs, out, json }) => {
             let info = st_eval::merge(&dirs, &out)?;
-            print_summary(&out, &info);
-            Ok(())
+            print_summary(&out, &info, json)
         }
         None => {
             let r = args.run;
@@ -137,8 +142,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 shard: r.shard.as_deref().map(Shard::parse).transpose()?,
                 env,
             })?;
-            print_summary(&r.out, &info);
-            Ok(())
+            print_summary(&r.out, &info, r.json)
         }
     }
 }
@@ -227,6 +231,9 @@ pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
         run,
     };
     let t0 = Instant::now();
+    let total = plan.tasks.len() * plan.episodes.len();
+    let bar = st_core::progress::bar(Some(total as u64), "episodes", true);
+    let tally = std::sync::Mutex::new([0usize; 2]);
     let progress = |r: &EpisodeResult, done: usize, total: usize, skipped: bool| {
         let note = if skipped {
             "already done".to_string()
@@ -234,21 +241,37 @@ pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
             format!("{} steps, {:.1} s", r.steps, r.wall_s)
         };
         let elapsed = t0.elapsed().as_secs_f64();
-        eprintln!(
+        tracing::info!(
             "[{done}/{total}] {} {:02}: GCS={} SR={} ({note}; {elapsed:.0} s elapsed)",
             r.task,
             r.episode_id,
             u8::from(r.gcs),
             u8::from(r.sr)
         );
+        let mut t = tally
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        t[0] += usize::from(r.gcs);
+        t[1] += usize::from(r.sr);
+        bar.set_position(done as u64);
+        bar.set_message(format!("GCS {}/{done} SR {}/{done}", t[0], t[1]));
     };
-    Ok(run_eval(&plan, &factory, &progress)?)
+    let info = run_eval(&plan, &factory, &progress);
+    bar.finish_and_clear();
+    Ok(info?)
 }
 
-pub(crate) fn print_summary(out: &Path, info: &EvalInfo) {
-    for (task, r) in &info.per_task {
+/// Prints the run's rates per task and their mean, or with `json` its `eval_info.json`.
+pub(crate) fn print_summary(out: &Path, info: &EvalInfo, json: bool) -> anyhow::Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(info)?);
+        return Ok(());
+    }
+    for t in &info.per_task {
+        let r = &t.rates;
         println!(
-            "{task:>9}: GCS {:5.1}%  SR {:5.1}%  ({} episodes)",
+            "{:>9}: GCS {:5.1}%  SR {:5.1}%  ({} episodes)",
+            t.task,
             100.0 * r.gcs,
             100.0 * r.sr,
             r.n_episodes
@@ -260,6 +283,7 @@ pub(crate) fn print_summary(out: &Path, info: &EvalInfo) {
         100.0 * info.mean_over_tasks[1],
         out.display()
     );
+    Ok(())
 }
 
 #[derive(Deserialize)]
@@ -378,7 +402,7 @@ fn sweep(config: &Path) -> anyhow::Result<()> {
             .parse()
             .with_context(|| format!("{}: run {} ({})", config.display(), i + 1, r.label))?;
         let out = file.out.join(format!("{:02}_{}", i + 1, slug(&r.label)));
-        eprintln!("== {} -> {}", r.label, out.display());
+        tracing::info!("== {} -> {}", r.label, out.display());
         let info = evaluate(&Setting {
             label: Some(r.label.clone()),
             policy: r.policy.clone(),

@@ -88,6 +88,9 @@ pub(crate) struct RecordArgs {
     /// ST-VLA settings, for a checkpoint `--policy`.
     #[command(flatten)]
     pub(crate) stvla: StVlaArgs,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub(crate) json: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -120,6 +123,9 @@ struct RunArgs {
     /// Width of the GIF frames (the sim renders at 640x480; 0 = no GIF).
     #[arg(long, default_value_t = 320)]
     gif_width: usize,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -158,7 +164,7 @@ pub(crate) fn env_config(
 ) -> anyhow::Result<EnvConfig> {
     let source = AssetSource::resolve(assets)?;
     let layouts = LayoutSet::parse(layouts)?;
-    eprintln!("stvla {tool}: {}, {layouts} layouts", source.describe());
+    tracing::info!("stvla {tool}: {}, {layouts} layouts", source.describe());
     Ok(EnvConfig {
         assets: source,
         layouts,
@@ -305,13 +311,7 @@ pub(crate) fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
         .map(|i| store.read_meta(i))
         .collect::<Result<Vec<_>, _>>()?;
     let mut n_skipped = 0usize;
-    let bar = indicatif::ProgressBar::new((tasks.len() * ids.len()) as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{bar:40} {pos}/{len} episodes {msg} [{elapsed_precise}<{eta_precise}]",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let bar = st_core::progress::bar(Some((tasks.len() * ids.len()) as u64), "episodes", true);
     let (mut n_sr, mut n_gcs, mut n_stored) = (0usize, 0usize, 0usize);
     for &task in &tasks {
         for &id in &ids {
@@ -433,10 +433,16 @@ pub(crate) fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
     } else {
         String::new()
     };
-    println!(
-        "ran {n} episodes, stored {n_stored} into {} (SR {n_sr}/{n}, GCS {n_gcs}/{n}){skipped}",
-        a.out.display()
-    );
+    if a.json {
+        let summary = serde_json::json!({"out": a.out, "ran": n, "stored": n_stored,
+            "skipped": n_skipped, "n_success": n_sr, "n_grasped": n_gcs});
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "ran {n} episodes, stored {n_stored} into {} (SR {n_sr}/{n}, GCS {n_gcs}/{n}){skipped}",
+            a.out.display()
+        );
+    }
     Ok(())
 }
 
@@ -487,6 +493,13 @@ fn run_episode(cfg: &EnvConfig, a: &RunArgs) -> anyhow::Result<()> {
         &a.out.join("metrics.json"),
         serde_json::to_string_pretty(&metrics)?.as_bytes(),
     )?;
+    if a.json {
+        let summary = serde_json::json!({"out": a.out, "task": task.alias(),
+            "episode_id": rec.episode_id, "seed": rec.seed, "gcs": rec.score.grasped,
+            "sr": rec.score.success, "steps": rec.steps.len()});
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+        return Ok(());
+    }
     println!(
         "{} episode {}: GCS={} SR={} ({} steps) -> {}",
         task.alias(),

@@ -4,7 +4,6 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use st_core::{io, DepthMap, Rgb8Image};
 use st_traces::depth_render::robust_nearest_depth;
@@ -345,17 +344,7 @@ pub fn run(args: Args) -> Result<()> {
         write_demo_inputs(out, frames)?;
     }
     let n = source.len();
-    let bar = ProgressBar::new(n as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} steps {elapsed} ({eta} left)",
-        )
-        .map_or_else(
-            |_| ProgressStyle::default_bar(),
-            |s| s.progress_chars("=> "),
-        ),
-    );
-    bar.set_prefix("trace");
+    let bar = st_core::progress::bar(Some(n as u64), "steps", true);
     let mut sheet = ContactSheet::new(args.sheet_columns.max(1));
     let mut size = None;
     let mut range = (0.0f32, 1.0f32);

@@ -164,7 +164,7 @@ pub fn run(args: Args) -> Result<()> {
         .iter()
         .filter(|v| v.last().copied().unwrap_or(false))
         .count();
-    eprintln!(
+    tracing::info!(
         "tracked {} points through {} frames ({} visible on the last); wrote {}",
         out.tracks.len(),
         frames.len(),

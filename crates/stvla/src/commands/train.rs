@@ -35,6 +35,9 @@ enum Command {
         /// instead of the latest.
         #[arg(long, value_name = "CHECKPOINT")]
         from: Option<String>,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
     },
     /// Write a trained run as an HF-layout checkpoint directory (LoRA merged) that `stvla model`
     /// and `stvla serve` load.
@@ -187,6 +190,9 @@ struct RunArgs {
     /// later with `stvla train resume RUN`.
     #[arg(long)]
     stop_after: Option<u64>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 impl RunArgs {
@@ -284,11 +290,21 @@ impl RunArgs {
     }
 }
 
-fn report(t: &Trainer, s: &st_train::trainer::TrainSummary) {
+fn report(t: &Trainer, s: &st_train::trainer::TrainSummary, json: bool) -> anyhow::Result<()> {
     let first = s.history.first().map_or(f64::NAN, |m| m.loss);
     let last = s.history.last().map_or(f64::NAN, |m| m.loss);
     let sps: Vec<f64> = s.history.iter().map(|m| m.samples_per_s).collect();
     let mean_sps = sps.iter().sum::<f64>() / sps.len().max(1) as f64;
+    if json {
+        // NaN (no logged step) is not JSON: null.
+        let num = |v: f64| v.is_finite().then_some(v);
+        let summary = serde_json::json!({"run": t.run, "finished": s.finished, "steps": s.steps,
+            "total_steps": s.total_steps, "train_samples": t.data.train.len(),
+            "trainable_params": t.model.trainable_params(), "loss_first": num(first),
+            "loss_last": num(last), "samples_per_s": num(mean_sps), "validation": s.last_val});
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+        return Ok(());
+    }
     println!(
         "{} {}/{} steps ({} training samples, {} trainable parameters): loss {first:.4} -> \
          {last:.4}, {mean_sps:.2} samples/s",
@@ -306,6 +322,7 @@ fn report(t: &Trainer, s: &st_train::trainer::TrainSummary) {
         );
     }
     println!("run: {}", t.run.display());
+    Ok(())
 }
 
 /// Runs `stvla train`.
@@ -322,6 +339,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             no_progress,
             stop_after,
             from,
+            json,
         }) => {
             if super::dagger::is_dagger_run(&run) {
                 ensure!(
@@ -336,8 +354,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 progress: !no_progress,
                 stop_after,
             })?;
-            report(&t, &s);
-            Ok(())
+            report(&t, &s, json)
         }
         None => {
             let cfg = args.run.config()?;
@@ -353,8 +370,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 progress: !args.run.no_progress,
                 stop_after: args.run.stop_after,
             })?;
-            report(&t, &s);
-            Ok(())
+            report(&t, &s, args.run.json)
         }
     }
 }
