@@ -470,6 +470,88 @@ pub fn write_tensors(path: &Path, tensors: &BTreeMap<String, Tensor>) -> Result<
     Ok(())
 }
 
+/// The largest shard transformers writes by default (`max_shard_size="5GB"`, 10^9 bytes a GB).
+pub const MAX_SHARD_BYTES: u64 = 5_000_000_000;
+
+/// The name of the `k`-th (1-based) of `n` shards, as transformers names them.
+fn shard_name(k: usize, n: usize) -> String {
+    format!("model-{k:05}-of-{n:05}.safetensors")
+}
+
+/// Writes tensors into `dir` as transformers' `save_pretrained` does: one `model.safetensors`
+/// when `sizes` (each tensor's bytes, by name) fit in `max_shard_bytes`, else shards
+/// `model-0000K-of-0000N.safetensors` in name order, each at most `max_shard_bytes` (or one
+/// tensor larger than that alone), and `model.safetensors.index.json`. `load` gives a tensor
+/// when its shard is written, so only one shard is in memory at a time; earlier weight files
+/// of these names in `dir` are removed. Returns the files written.
+pub fn write_sharded(
+    dir: &Path,
+    sizes: &BTreeMap<String, u64>,
+    max_shard_bytes: u64,
+    mut load: impl FnMut(&str) -> Result<Tensor>,
+) -> Result<Vec<PathBuf>> {
+    let mut shards: Vec<Vec<&String>> = vec![Vec::new()];
+    let mut filled = 0u64;
+    for (name, &bytes) in sizes {
+        let last = shards.len() - 1;
+        if !shards[last].is_empty() && filled + bytes > max_shard_bytes {
+            shards.push(Vec::new());
+            filled = 0;
+        }
+        let last = shards.len() - 1;
+        shards[last].push(name);
+        filled += bytes;
+    }
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| ModelError::Io { path, source }
+    };
+    // Weight files of an earlier export would be read in place of (or beside) the new ones.
+    for entry in std::fs::read_dir(dir).map_err(io(dir))? {
+        let path = entry.map_err(io(dir))?.path();
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        let ours = name == "model.safetensors"
+            || name == "model.safetensors.index.json"
+            || (name.starts_with("model-") && name.ends_with(".safetensors"));
+        if ours {
+            std::fs::remove_file(&path).map_err(io(&path))?;
+        }
+    }
+    let n = shards.len();
+    let mut written = Vec::with_capacity(n);
+    let mut weight_map = BTreeMap::new();
+    for (k, names) in shards.iter().enumerate() {
+        let file = if n == 1 {
+            "model.safetensors".to_owned()
+        } else {
+            shard_name(k + 1, n)
+        };
+        let mut tensors = BTreeMap::new();
+        for &name in names {
+            tensors.insert(name.clone(), load(name)?);
+            weight_map.insert(name.clone(), file.clone());
+        }
+        let path = dir.join(&file);
+        write_tensors(&path, &tensors)?;
+        written.push(path);
+    }
+    if n > 1 {
+        let index = serde_json::json!({
+            "metadata": {"total_size": sizes.values().sum::<u64>()},
+            "weight_map": weight_map,
+        });
+        let path = dir.join("model.safetensors.index.json");
+        let text = serde_json::to_vec_pretty(&index).map_err(|e| ModelError::Json {
+            path: path.clone(),
+            key: String::new(),
+            message: e.to_string(),
+        })?;
+        st_core::io::write_atomic(&path, &text)?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
 #[cfg(all(test, target_os = "linux"))]
 mod tests {
     #![allow(clippy::unwrap_used, reason = "tests panic on failure")]
@@ -522,5 +604,46 @@ mod tests {
         let again = ck.store.load(head, DType::F32, &Device::Cpu).unwrap();
         assert_eq!(crate::ops::max_abs_diff(&before, &again).unwrap(), 0.0);
         drop(model);
+    }
+
+    #[test]
+    fn shards_follow_the_limit_and_load_back() {
+        let d = tempfile::tempdir().unwrap();
+        let dev = Device::Cpu;
+        let t = |v: f32| Tensor::full(v, (10, 10), &dev).unwrap();
+        let names = ["a.weight", "b.weight", "c.weight"];
+        let sizes: BTreeMap<String, u64> = names.iter().map(|n| ((*n).to_owned(), 400)).collect();
+        let value = |n: &str| names.iter().position(|m| *m == n).unwrap() as f32;
+        let files = write_sharded(d.path(), &sizes, 900, |n| Ok(t(value(n)))).unwrap();
+        let file_names: Vec<String> = files
+            .iter()
+            .map(|f| f.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            file_names,
+            [
+                "model-00001-of-00002.safetensors",
+                "model-00002-of-00002.safetensors",
+                "model.safetensors.index.json"
+            ]
+        );
+        let index: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.path().join(&file_names[2])).unwrap()).unwrap();
+        assert_eq!(index["metadata"]["total_size"], 1200);
+        assert_eq!(index["weight_map"]["c.weight"], file_names[1]);
+        let store = TensorStore::open_dir(d.path()).unwrap();
+        for n in names {
+            let back = store.load(n, DType::F32, &dev).unwrap();
+            let want = value(n);
+            assert_eq!(
+                back.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+                vec![want; 100]
+            );
+        }
+        // Under the limit: one file, and the shards of the earlier write are gone.
+        let files = write_sharded(d.path(), &sizes, MAX_SHARD_BYTES, |n| Ok(t(value(n)))).unwrap();
+        assert_eq!(files, [d.path().join("model.safetensors")]);
+        let left: Vec<_> = std::fs::read_dir(d.path()).unwrap().collect();
+        assert_eq!(left.len(), 1);
     }
 }

@@ -2,7 +2,9 @@
 //! hub's local cache as `huggingface_hub` lays it out: `$HF_HUB_CACHE`, else `$HF_HOME/hub`,
 //! else `$XDG_CACHE_HOME/huggingface/hub`, else `~/.cache/huggingface/hub`; below it
 //! `models--org--name/refs/REVISION` holds the commit of a branch or tag and
-//! `models--org--name/snapshots/COMMIT/` the files. Nothing is downloaded here.
+//! `models--org--name/snapshots/COMMIT/` the files. With the `hub-download` feature a model
+//! missing from the cache is downloaded into it first (through the `hf-hub` crate, unless
+//! `HF_HUB_OFFLINE` is set); without it nothing is downloaded.
 
 use std::path::{Path, PathBuf};
 
@@ -121,15 +123,68 @@ pub fn resolve_in(cache: &Path, r: &HubRef) -> Result<PathBuf> {
 }
 
 /// A checkpoint argument as a folder: an existing path as given, else a hub id resolved in the
-/// cache ([`cache_dir`]); anything else is returned unchanged (the caller's checks name it).
+/// cache ([`cache_dir`]; with the `hub-download` feature, downloaded into it when missing);
+/// anything else is returned unchanged (the caller's checks name it).
 pub fn resolve_checkpoint(arg: &Path) -> Result<PathBuf> {
     if arg.exists() {
         return Ok(arg.to_path_buf());
     }
-    match arg.to_str().and_then(HubRef::parse) {
-        Some(r) => resolve_in(&cache_dir(), &r),
-        None => Ok(arg.to_path_buf()),
+    let Some(r) = arg.to_str().and_then(HubRef::parse) else {
+        return Ok(arg.to_path_buf());
+    };
+    let cache = cache_dir();
+    match resolve_in(&cache, &r) {
+        #[cfg(feature = "hub-download")]
+        Err(_) if !offline() => {
+            let endpoint = std::env::var("HF_ENDPOINT").ok().filter(|e| !e.is_empty());
+            download_into(&cache, &r, endpoint.as_deref())
+        }
+        found => found,
     }
+}
+
+/// `HF_HUB_OFFLINE` set to anything but `0`/`false`, as `huggingface_hub` reads it.
+#[cfg(feature = "hub-download")]
+fn offline() -> bool {
+    std::env::var("HF_HUB_OFFLINE")
+        .is_ok_and(|v| !matches!(v.trim().to_ascii_lowercase().as_str(), "" | "0" | "false"))
+}
+
+/// Downloads every file of `r` into the hub cache at `cache`, in the layout [`resolve_in`]
+/// reads (`refs/REVISION`, `snapshots/COMMIT/`), from `endpoint` (default the hub) with
+/// `$HF_TOKEN` when set; returns the snapshot folder.
+#[cfg(feature = "hub-download")]
+pub fn download_into(cache: &Path, r: &HubRef, endpoint: Option<&str>) -> Result<PathBuf> {
+    use hf_hub::api::sync::{ApiBuilder, ApiError};
+    use hf_hub::{Repo, RepoType};
+
+    let failed = |e: ApiError| ModelError::Checkpoint {
+        dir: cache.join(r.folder_name()),
+        message: format!(
+            "{}@{} is not in the Hugging Face hub cache and downloading it failed: {e} (set \
+             HF_HUB_OFFLINE=1 to only read the cache)",
+            r.repo, r.revision
+        ),
+    };
+    let mut builder =
+        ApiBuilder::from_cache(hf_hub::Cache::new(cache.to_path_buf())).with_progress(true);
+    if let Some(endpoint) = endpoint {
+        builder = builder.with_endpoint(endpoint.trim_end_matches('/').to_owned());
+    }
+    if let Some(token) = std::env::var("HF_TOKEN").ok().filter(|t| !t.is_empty()) {
+        builder = builder.with_token(Some(token));
+    }
+    let api = builder.build().map_err(failed)?;
+    let repo = api.repo(Repo::with_revision(
+        r.repo.clone(),
+        RepoType::Model,
+        r.revision.clone(),
+    ));
+    let info = repo.info().map_err(failed)?;
+    for file in &info.siblings {
+        repo.get(&file.rfilename).map_err(failed)?;
+    }
+    resolve_in(cache, r)
 }
 
 #[cfg(test)]
@@ -197,5 +252,127 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("config.json"), "{e}");
+    }
+
+    /// A stand-in for the hub's two endpoints that `hf-hub` calls (the repository's file list,
+    /// and each file with its commit, etag and size), one request per connection.
+    #[cfg(feature = "hub-download")]
+    fn fake_hub(files: &'static [(&'static str, &'static [u8])]) -> String {
+        use std::io::{BufRead, BufReader, Write};
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = listener.local_addr().unwrap();
+        std::thread::spawn(move || {
+            for stream in listener.incoming() {
+                let mut stream = stream.unwrap();
+                let mut reader = BufReader::new(stream.try_clone().unwrap());
+                let mut request = String::new();
+                reader.read_line(&mut request).unwrap();
+                let path = request.split(' ').nth(1).unwrap_or("").to_owned();
+                let mut range = None;
+                loop {
+                    let mut line = String::new();
+                    reader.read_line(&mut line).unwrap();
+                    if line.trim().is_empty() {
+                        break;
+                    }
+                    if let Some(v) = line.to_ascii_lowercase().strip_prefix("range: bytes=") {
+                        range = Some(v.trim().to_owned());
+                    }
+                }
+                let (status, headers, body): (&str, String, Vec<u8>) =
+                    if path == "/api/models/org/tiny/revision/main" {
+                        let siblings: Vec<String> = files
+                            .iter()
+                            .map(|(n, _)| format!("{{\"rfilename\": \"{n}\"}}"))
+                            .collect();
+                        let json = format!(
+                            "{{\"sha\": \"c0ffee\", \"siblings\": [{}]}}",
+                            siblings.join(",")
+                        );
+                        ("200 OK", String::new(), json.into_bytes())
+                    } else if let Some((_, data)) = files
+                        .iter()
+                        .find(|(n, _)| path == format!("/org/tiny/resolve/main/{n}"))
+                    {
+                        let start: usize = range
+                            .as_deref()
+                            .and_then(|r| r.split('-').next())
+                            .and_then(|v| v.parse().ok())
+                            .unwrap_or(0);
+                        let end = if range.as_deref() == Some("0-0") {
+                            1
+                        } else {
+                            data.len()
+                        };
+                        let h = format!(
+                            "etag: \"e{}\"\r\nx-repo-commit: c0ffee\r\ncontent-range: bytes \
+                             {start}-{}/{}\r\n",
+                            data.len(),
+                            end.max(1) - 1,
+                            data.len()
+                        );
+                        ("206 Partial Content", h, data[start..end].to_vec())
+                    } else {
+                        ("404 Not Found", String::new(), b"no such file".to_vec())
+                    };
+                let head = format!(
+                    "HTTP/1.1 {status}\r\n{headers}content-length: {}\r\nconnection: \
+                     close\r\n\r\n",
+                    body.len()
+                );
+                let _ = stream.write_all(head.as_bytes());
+                let _ = stream.write_all(&body);
+            }
+        });
+        format!("http://{addr}")
+    }
+
+    #[cfg(feature = "hub-download")]
+    #[test]
+    fn downloads_into_the_layout_the_cache_lookup_reads() {
+        // hf-hub's client takes proxies from the environment, which would not reach a loopback
+        // server: with any set, the test runs itself again without them.
+        let proxies = ["HTTP_PROXY", "HTTPS_PROXY", "ALL_PROXY"]
+            .into_iter()
+            .flat_map(|v| [v.to_owned(), v.to_ascii_lowercase()]);
+        let proxies: Vec<String> = proxies.filter(|v| std::env::var_os(v).is_some()).collect();
+        if !proxies.is_empty() {
+            let mut child = std::process::Command::new(std::env::current_exe().unwrap());
+            child.args([
+                "--exact",
+                "hub::tests::downloads_into_the_layout_the_cache_lookup_reads",
+            ]);
+            for v in &proxies {
+                child.env_remove(v);
+            }
+            assert!(child.status().unwrap().success(), "without {proxies:?}");
+            return;
+        }
+        static FILES: &[(&str, &[u8])] = &[
+            ("config.json", b"{\"model_type\": \"spatialvla\"}"),
+            ("model.safetensors", b"0123456789abcdef"),
+        ];
+        let endpoint = fake_hub(FILES);
+        let d = tempfile::tempdir().unwrap();
+        let r = HubRef::parse("org/tiny").unwrap();
+        let snap = download_into(d.path(), &r, Some(&endpoint)).unwrap();
+        assert_eq!(snap, d.path().join("models--org--tiny/snapshots/c0ffee"));
+        for (name, data) in FILES {
+            assert_eq!(std::fs::read(snap.join(name)).unwrap(), *data, "{name}");
+        }
+        // What was downloaded is what the offline lookup finds.
+        assert_eq!(resolve_in(d.path(), &r).unwrap(), snap);
+        // A repository the hub does not have: the error names it and the offline switch.
+        let e = download_into(
+            d.path(),
+            &HubRef::parse("org/absent").unwrap(),
+            Some(&endpoint),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("org/absent") && e.contains("HF_HUB_OFFLINE"),
+            "{e}"
+        );
     }
 }

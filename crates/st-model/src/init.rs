@@ -222,6 +222,12 @@ pub fn write_random_checkpoint(
         };
         obj.insert("architectures".into(), serde_json::json!([arch]));
         obj.insert("torch_dtype".into(), serde_json::json!("float32"));
+        // Top level too: transformers reads the composite model's tying there (default true)
+        // and warns when `lm_head` differs from the embeddings.
+        obj.insert(
+            "tie_word_embeddings".into(),
+            cfg.text_config.tie_word_embeddings.into(),
+        );
         if let Some(t) = obj.get_mut("text_config").and_then(|t| t.as_object_mut()) {
             t.insert("model_type".into(), serde_json::json!("gemma2"));
         }

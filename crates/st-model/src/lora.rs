@@ -622,8 +622,10 @@ impl Adapters {
     }
 
     /// Writes `adapter_model.safetensors` and `adapter_config.json` into `dir` (created),
-    /// atomically.
-    pub fn save(&self, dir: &Path) -> Result<()> {
+    /// atomically; the config carries peft's `base_model_name_or_path` (`base`, the checkpoint
+    /// the adapters were trained on) and `task_type` (`CAUSAL_LM`, as SpatialVLA's fine-tuning
+    /// sets it), so that `PeftModel.from_pretrained` finds its base.
+    pub fn save(&self, dir: &Path, base: Option<&str>) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(|source| ModelError::Io {
             path: dir.to_path_buf(),
             source,
@@ -639,6 +641,8 @@ impl Adapters {
         if let Some(o) = v.as_object_mut() {
             o.insert("peft_type".into(), "LORA".into());
             o.insert("bias".into(), "none".into());
+            o.insert("task_type".into(), "CAUSAL_LM".into());
+            o.insert("base_model_name_or_path".into(), base.into());
         }
         let path = dir.join(ADAPTER_CONFIG);
         let text = serde_json::to_string_pretty(&v).map_err(|e| ModelError::Json {

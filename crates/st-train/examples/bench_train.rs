@@ -186,7 +186,7 @@ fn adapter(dir: &Path, out: &Path) {
             v.set(&(r + 0.001 * i as f64).unwrap()).unwrap();
         }
     }
-    ad.save(out).unwrap();
+    ad.save(out, None).unwrap();
     let b = read_tensors(&dir.join("batch.safetensors"), &Device::Cpu).unwrap();
     let plen = b["prompt_len"].to_vec1::<i64>().unwrap()[0] as usize;
     let inputs = st_model::ModelInputs {

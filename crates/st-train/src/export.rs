@@ -1,15 +1,17 @@
 //! A trained run as a full HF-layout checkpoint directory that `stvla model` and `stvla serve`
-//! load: `config.json` (the base's), `model.safetensors` (the base's tensors with the trained
-//! ones in place, LoRA merged as `W + (alpha / r) B A`, in the base's stored dtypes),
-//! `processor_config.json` (the base's grids and intrinsics, `statistics` replaced by the
-//! training data's under the run's `stats_key`), and the base's `tokenizer.json`,
-//! `generation_config.json` and `preprocessor_config.json` when it has them.
+//! load, and transformers with `trust_remote_code`: the weights (the base's tensors with the
+//! trained ones in place, LoRA merged as `W + (alpha / r) B A`, in the base's stored dtypes) as
+//! `model.safetensors` or, past 5 GB, shards with `model.safetensors.index.json`, written one
+//! shard at a time; `processor_config.json` (the base's grids and intrinsics, `statistics`
+//! replaced by the training data's under the run's `stats_key`); and the base's other top-level
+//! files that loading needs: its JSON configs (`config.json`, tokenizer, generation,
+//! preprocessor), remote code (`*.py`, which `auto_map` names), `*.model` and `*.jinja`.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use candle_core::{DType, Device, Tensor};
-use st_model::checkpoint::{read_tensors, write_tensors};
+use st_model::checkpoint::{read_tensors, write_sharded, MAX_SHARD_BYTES};
 use st_model::lora::{merged_weights, Adapters, ADAPTER_CONFIG};
 use st_model::{Checkpoint, LoadOptions};
 
@@ -33,8 +35,23 @@ fn read_json_value(path: &Path) -> Result<serde_json::Value> {
     })
 }
 
+/// Whether the base's top-level file `name` goes into an export unchanged: configs, remote code,
+/// tokenizer models and templates; not its weights, their index, or `processor_config.json`
+/// (rewritten).
+fn copied_from_base(name: &str) -> bool {
+    let kept = [".json", ".py", ".model", ".jinja"]
+        .iter()
+        .any(|ext| name.ends_with(ext));
+    kept && name != "processor_config.json" && name != "model.safetensors.index.json"
+}
+
 /// Exports the run at `run` into `out` (created). Uses `final/`, else the latest checkpoint.
 pub fn export(run: &Path, out: &Path) -> Result<()> {
+    export_with(run, out, MAX_SHARD_BYTES)
+}
+
+/// [`export`] with shards of at most `max_shard_bytes`.
+pub fn export_with(run: &Path, out: &Path, max_shard_bytes: u64) -> Result<()> {
     let cfg: TrainConfig = {
         let p = run.join("config.json");
         let v = read_json_value(&p)?;
@@ -54,50 +71,60 @@ pub fn export(run: &Path, out: &Path) -> Result<()> {
     let ckpt = Checkpoint::open(&base)?;
     let trained = trained_dir(run)?;
     let dev = Device::Cpu;
-    let mut tensors: BTreeMap<String, Tensor> = BTreeMap::new();
-    for (name, e) in &ckpt.store.entries {
-        tensors.insert(
-            name.clone(),
-            ckpt.store.load(name, stored_dtype(&e.dtype), &dev)?,
-        );
-    }
-    let replace =
-        |tensors: &mut BTreeMap<String, Tensor>, new: BTreeMap<String, Tensor>| -> Result<()> {
-            for (k, v) in new {
-                let stored = st_model::checkpoint::resolve_name(&ckpt.store.entries, &k)
-                    .map(|(s, e)| (s.clone(), stored_dtype(&e.dtype)));
-                let Some((name, dt)) = stored else {
-                    return Err(TrainError::Run {
-                        dir: trained.clone(),
-                        message: format!("trained tensor `{k}` is not in the base checkpoint"),
-                    });
-                };
-                tensors.insert(name, v.to_dtype(dt)?);
-            }
-            Ok(())
-        };
-    if trained.join(ADAPTER_CONFIG).exists() {
+    // The trained tensors by the base's stored names, in its stored dtypes: all that is held in
+    // memory besides the shard being written (and, for LoRA, the model the merge needs).
+    let mut replaced: BTreeMap<String, Tensor> = BTreeMap::new();
+    let new: BTreeMap<String, Tensor> = if trained.join(ADAPTER_CONFIG).exists() {
         let mut model = ckpt.load_model(&LoadOptions::default())?;
         Adapters::load(&mut model, &trained)?;
-        replace(&mut tensors, merged_weights(&mut model)?)?;
+        merged_weights(&mut model)?
     } else {
-        let t = read_tensors(&trained.join("model.safetensors"), &dev)?;
-        replace(&mut tensors, t.into_iter().collect())?;
+        read_tensors(&trained.join("model.safetensors"), &dev)?
+            .into_iter()
+            .collect()
+    };
+    for (k, v) in new {
+        let stored = st_model::checkpoint::resolve_name(&ckpt.store.entries, &k)
+            .map(|(s, e)| (s.clone(), stored_dtype(&e.dtype)));
+        let Some((name, dt)) = stored else {
+            return Err(TrainError::Run {
+                dir: trained.clone(),
+                message: format!("trained tensor `{k}` is not in the base checkpoint"),
+            });
+        };
+        replaced.insert(name, v.to_dtype(dt)?);
     }
     std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
-    write_tensors(&out.join("model.safetensors"), &tensors)?;
-    for f in [
-        "config.json",
-        "tokenizer.json",
-        "generation_config.json",
-        "preprocessor_config.json",
-        "tokenizer_config.json",
-        "special_tokens_map.json",
-    ] {
-        let src = base.join(f);
-        if src.exists() {
+    let sizes: BTreeMap<String, u64> = ckpt
+        .store
+        .entries
+        .iter()
+        .map(|(name, e)| {
+            let numel: usize = e.shape.iter().product();
+            let bytes = numel * stored_dtype(&e.dtype).size_in_bytes();
+            (name.clone(), bytes as u64)
+        })
+        .collect();
+    write_sharded(out, &sizes, max_shard_bytes, |name| {
+        match replaced.remove(name) {
+            Some(t) => Ok(t),
+            None => {
+                let dt = ckpt
+                    .store
+                    .entries
+                    .get(name)
+                    .map_or(DType::F32, |e| stored_dtype(&e.dtype));
+                Ok(ckpt.store.load(name, dt, &dev)?)
+            }
+        }
+    })?;
+    let listing = std::fs::read_dir(&base).map_err(|e| TrainError::io(&base, e))?;
+    for entry in listing {
+        let src = entry.map_err(|e| TrainError::io(&base, e))?.path();
+        let name = src.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if src.is_file() && copied_from_base(name) {
             let bytes = std::fs::read(&src).map_err(|e| TrainError::io(&src, e))?;
-            st_core::io::write_atomic(&out.join(f), &bytes)?;
+            st_core::io::write_atomic(&out.join(name), &bytes)?;
         }
     }
     let mut proc = read_json_value(&base.join("processor_config.json"))?;

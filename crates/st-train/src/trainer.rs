@@ -717,7 +717,10 @@ impl Trainer {
     pub fn write_trainable(&self, dir: &Path) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(io_err(dir))?;
         match &self.model.adapters {
-            Some(a) => a.save(dir)?,
+            Some(a) => {
+                let base = self.cfg.base.as_ref().map(|b| b.display().to_string());
+                a.save(dir, base.as_deref())?;
+            }
             None => write_tensors(&dir.join("model.safetensors"), &self.model.snapshot()?)?,
         }
         if let Some(a) = &self.aux {

@@ -180,21 +180,65 @@ fn lora_on_the_upstream_checkpoint_exports_every_base_tensor() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
+    // The base as a hub snapshot ships it: remote code and a tokenizer model beside the weights
+    // (and a model card, which is not the export's to copy).
+    let base_dir = dir.path().join("base");
+    std::fs::create_dir_all(&base_dir).unwrap();
+    for e in std::fs::read_dir(&ck).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, base_dir.join(p.file_name().unwrap())).unwrap();
+    }
+    std::fs::write(base_dir.join("modeling_spatialvla.py"), "# remote code\n").unwrap();
+    std::fs::write(base_dir.join("tokenizer.model"), b"spm").unwrap();
+    std::fs::write(base_dir.join("README.md"), "the base's card").unwrap();
     let data = dir.path().join("store");
     synthetic_store(&data, 1, 6);
     let cfg = st_train::TrainConfig {
-        base: Some(ck.clone()),
+        base: Some(base_dir.clone()),
         preset: None,
         ..lora_config(&data)
     };
     let run = dir.path().join("run");
     let mut t = Trainer::create(cfg, &run).unwrap();
     t.train(RunOptions::default()).unwrap();
+    let adapter: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("final/adapter_config.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        adapter["base_model_name_or_path"],
+        base_dir.to_str().unwrap()
+    );
+    assert_eq!(adapter["task_type"], "CAUSAL_LM");
     let ex = t.data.train[0].clone();
     let adapted = suffix_logits(&t.model.model, &ex, &t.data.intrinsics).unwrap();
     let out = dir.path().join("export");
-    st_train::export::export(&run, &out).unwrap();
-    let base = Checkpoint::open(&ck).unwrap();
+    // 9 MB of weights in shards of at most 3 MB, as transformers writes them past its limit.
+    st_train::export::export_with(&run, &out, 3_000_000).unwrap();
+    assert!(!out.join("model.safetensors").exists());
+    let index: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("model.safetensors.index.json")).unwrap())
+            .unwrap();
+    let shards: std::collections::BTreeSet<&str> = index["weight_map"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert!(shards.len() >= 3, "{shards:?}");
+    for f in &shards {
+        let len = std::fs::metadata(out.join(f)).unwrap().len();
+        assert!(
+            f.starts_with("model-0000") && len < 4_000_000,
+            "{f}: {len} bytes"
+        );
+    }
+    assert_eq!(std::fs::read(out.join("tokenizer.model")).unwrap(), b"spm");
+    assert!(
+        out.join("modeling_spatialvla.py").is_file()
+            && out.join("generation_config.json").is_file()
+    );
+    assert!(!out.join("README.md").exists());
+    let base = Checkpoint::open(&base_dir).unwrap();
     let exp = Checkpoint::open(&out).unwrap();
     // Every base tensor (ZoeDepth included) is exported; only adapted weights changed.
     assert_eq!(

@@ -35,6 +35,16 @@ fn init_then_info_forward_act() {
     let tmp = tempfile::tempdir().unwrap();
     let ck = tmp.path().join("ckpt");
     init(&ck);
+    // The config in HF's types: an integer scalar, the untied head said at both levels.
+    let cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ck.join("config.json")).unwrap()).unwrap();
+    let text = &cfg["text_config"];
+    assert!(text["query_pre_attn_scalar"].is_u64(), "{text}");
+    assert_eq!(
+        (&cfg["tie_word_embeddings"], &text["tie_word_embeddings"]),
+        (&text["tie_word_embeddings"], &false.into()),
+        "{cfg}"
+    );
     let (ok, out, err) = stvla(&["model", "info", p(&ck)]);
     assert!(ok, "{err}");
     assert!(
