@@ -682,6 +682,61 @@ pub fn merged_weights(model: &mut SpatialVla) -> Result<BTreeMap<String, Tensor>
     Ok(out)
 }
 
+/// A saved adapter folder read without a model, to merge into stored weights one at a time
+/// (an export of a 4B model then holds one shard and the adapters, not the model).
+#[derive(Debug)]
+pub struct SavedAdapters {
+    /// `alpha / r`.
+    pub scale: f64,
+    /// `(B, A)` of each adapted module, keyed by the module's weight name (`NAME.weight`).
+    pub pairs: BTreeMap<String, (Tensor, Tensor)>,
+}
+
+impl SavedAdapters {
+    /// Reads `adapter_config.json` and `adapter_model.safetensors` of `dir`; every `lora_A`
+    /// needs its `lora_B` (an error names the module otherwise).
+    pub fn read(dir: &Path) -> Result<Self> {
+        let config: LoraConfig = crate::config::read_json(&dir.join(ADAPTER_CONFIG))?;
+        let path = dir.join(ADAPTER_WEIGHTS);
+        let mut tensors = crate::checkpoint::read_tensors(&path, &candle_core::Device::Cpu)?;
+        let modules: Vec<String> = tensors
+            .keys()
+            .filter_map(|k| {
+                k.strip_prefix("base_model.model.")?
+                    .strip_suffix(".lora_A.weight")
+                    .map(str::to_owned)
+            })
+            .collect();
+        let mut pairs = BTreeMap::new();
+        for m in modules {
+            let a = tensors.remove(&peft_name(&m, "lora_A"));
+            let b = tensors.remove(&peft_name(&m, "lora_B"));
+            let (Some(a), Some(b)) = (a, b) else {
+                return Err(ModelError::Checkpoint {
+                    dir: dir.to_path_buf(),
+                    message: format!("{}: `{m}` has lora_A but no lora_B", path.display()),
+                });
+            };
+            pairs.insert(format!("{m}.weight"), (b, a));
+        }
+        Ok(Self {
+            scale: config.alpha / config.r.max(1) as f64,
+            pairs,
+        })
+    }
+
+    /// `w + scale * B A` (in f32, returned in `w`'s dtype) for the adapted weight `name`.
+    pub fn merge(&self, name: &str, w: &Tensor) -> Result<Tensor> {
+        let Some((b, a)) = self.pairs.get(name) else {
+            return Ok(w.clone());
+        };
+        let delta = (b.to_dtype(DType::F32)?.matmul(&a.to_dtype(DType::F32)?)? * self.scale)?;
+        let merged = (w.to_dtype(DType::F32)? + delta)
+            .map_err(|e| ModelError::Config(format!("merging the adapter of `{name}`: {e}")))?;
+        Ok(merged.to_dtype(w.dtype())?)
+    }
+}
+
 /// Replaces every adapter of `model` by its merged plain layer.
 pub fn merge_into(model: &mut SpatialVla) -> Result<()> {
     model.for_each_linear(&mut |_: &str, lin: &mut Linear| {

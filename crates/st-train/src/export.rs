@@ -12,8 +12,8 @@ use std::path::Path;
 
 use candle_core::{DType, Device, Tensor};
 use st_model::checkpoint::{read_tensors, write_sharded, MAX_SHARD_BYTES};
-use st_model::lora::{merged_weights, Adapters, ADAPTER_CONFIG};
-use st_model::{Checkpoint, LoadOptions};
+use st_model::lora::{SavedAdapters, ADAPTER_CONFIG};
+use st_model::Checkpoint;
 
 use crate::config::TrainConfig;
 use crate::error::{Result, TrainError};
@@ -71,51 +71,59 @@ pub fn export_with(run: &Path, out: &Path, max_shard_bytes: u64) -> Result<()> {
     let ckpt = Checkpoint::open(&base)?;
     let trained = trained_dir(run)?;
     let dev = Device::Cpu;
-    // The trained tensors by the base's stored names, in its stored dtypes: all that is held in
-    // memory besides the shard being written (and, for LoRA, the model the merge needs).
-    let mut replaced: BTreeMap<String, Tensor> = BTreeMap::new();
-    let new: BTreeMap<String, Tensor> = if trained.join(ADAPTER_CONFIG).exists() {
-        let mut model = ckpt.load_model(&LoadOptions::default())?;
-        Adapters::load(&mut model, &trained)?;
-        merged_weights(&mut model)?
-    } else {
-        read_tensors(&trained.join("model.safetensors"), &dev)?
-            .into_iter()
-            .collect()
-    };
-    for (k, v) in new {
-        let stored = st_model::checkpoint::resolve_name(&ckpt.store.entries, &k)
-            .map(|(s, e)| (s.clone(), stored_dtype(&e.dtype)));
-        let Some((name, dt)) = stored else {
-            return Err(TrainError::Run {
+    // Full training: the trained tensors by the base's stored names, in its stored dtypes.
+    // LoRA: the adapters, merged into each adapted weight as its shard is written. Either way
+    // only that and one shard are in memory.
+    let resolve = |k: &str| -> Result<String> {
+        st_model::checkpoint::resolve_name(&ckpt.store.entries, k)
+            .map(|(s, _)| s.clone())
+            .ok_or_else(|| TrainError::Run {
                 dir: trained.clone(),
                 message: format!("trained tensor `{k}` is not in the base checkpoint"),
-            });
-        };
-        replaced.insert(name, v.to_dtype(dt)?);
-    }
+            })
+    };
+    let mut replaced: BTreeMap<String, Tensor> = BTreeMap::new();
+    let mut adapters: BTreeMap<String, String> = BTreeMap::new();
+    let lora = if trained.join(ADAPTER_CONFIG).exists() {
+        let saved = SavedAdapters::read(&trained)?;
+        for k in saved.pairs.keys() {
+            adapters.insert(resolve(k)?, k.clone());
+        }
+        Some(saved)
+    } else {
+        for (k, v) in read_tensors(&trained.join("model.safetensors"), &dev)? {
+            replaced.insert(resolve(&k)?, v);
+        }
+        None
+    };
     std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
+    let dtype_of = |name: &str| {
+        ckpt.store
+            .entries
+            .get(name)
+            .map_or(DType::F32, |e| stored_dtype(&e.dtype))
+    };
     let sizes: BTreeMap<String, u64> = ckpt
         .store
         .entries
         .iter()
         .map(|(name, e)| {
             let numel: usize = e.shape.iter().product();
-            let bytes = numel * stored_dtype(&e.dtype).size_in_bytes();
-            (name.clone(), bytes as u64)
+            (
+                name.clone(),
+                (numel * dtype_of(name).size_in_bytes()) as u64,
+            )
         })
         .collect();
     write_sharded(out, &sizes, max_shard_bytes, |name| {
-        match replaced.remove(name) {
-            Some(t) => Ok(t),
-            None => {
-                let dt = ckpt
-                    .store
-                    .entries
-                    .get(name)
-                    .map_or(DType::F32, |e| stored_dtype(&e.dtype));
-                Ok(ckpt.store.load(name, dt, &dev)?)
-            }
+        let dt = dtype_of(name);
+        if let Some(t) = replaced.remove(name) {
+            return Ok(t.to_dtype(dt)?);
+        }
+        let w = ckpt.store.load(name, dt, &dev)?;
+        match (&lora, adapters.get(name)) {
+            (Some(saved), Some(module)) => saved.merge(module, &w),
+            _ => Ok(w),
         }
     })?;
     let listing = std::fs::read_dir(&base).map_err(|e| TrainError::io(&base, e))?;
