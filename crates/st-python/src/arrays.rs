@@ -35,6 +35,25 @@ fn elements<T: Element + Copy>(arr: &Bound<'_, PyUntypedArray>) -> PyResult<Vec<
     })
 }
 
+/// The elements of a float32 (as they are) or float64 (rounded) array as f32; another dtype is an
+/// error naming `name` and what was expected (`what`).
+fn f32_elements(arr: &Bound<'_, PyUntypedArray>, name: &str, what: &str) -> PyResult<Vec<f32>> {
+    if dtype_is::<f32>(arr) {
+        return elements::<f32>(arr);
+    }
+    if dtype_is::<f64>(arr) {
+        #[allow(clippy::cast_possible_truncation)]
+        return Ok(elements::<f64>(arr)?
+            .into_iter()
+            .map(|x| x as f32)
+            .collect());
+    }
+    Err(PyValueError::new_err(format!(
+        "{name}: expected {what}, got dtype {}",
+        dtype_name(arr)
+    )))
+}
+
 fn dtype_is<T: Element>(arr: &Bound<'_, PyUntypedArray>) -> bool {
     arr.dtype().is_equiv_to(&T::get_dtype(arr.py()))
 }
@@ -131,21 +150,7 @@ pub fn points(obj: &Bound<'_, PyAny>, name: &str, allow_empty: bool) -> PyResult
             )))
         }
     };
-    let flat: Vec<f32> = if dtype_is::<f32>(arr) {
-        elements::<f32>(arr)?
-    } else if dtype_is::<f64>(arr) {
-        #[allow(clippy::cast_possible_truncation)]
-        let v = elements::<f64>(arr)?
-            .into_iter()
-            .map(|x| x as f32)
-            .collect();
-        v
-    } else {
-        return Err(PyValueError::new_err(format!(
-            "{name}: expected float32 pixel positions, got dtype {}",
-            dtype_name(arr)
-        )));
-    };
+    let flat = f32_elements(arr, name, "float32 pixel positions")?;
     if let Some(i) = flat.iter().position(|v| !v.is_finite()) {
         return Err(PyValueError::new_err(format!(
             "{name}: point {} has a non-finite coordinate",
@@ -164,21 +169,7 @@ pub fn action(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<[f32; 7]> {
             arr.shape()
         )));
     }
-    let v: Vec<f32> = if dtype_is::<f32>(arr) {
-        elements::<f32>(arr)?
-    } else if dtype_is::<f64>(arr) {
-        #[allow(clippy::cast_possible_truncation)]
-        let v = elements::<f64>(arr)?
-            .into_iter()
-            .map(|x| x as f32)
-            .collect();
-        v
-    } else {
-        return Err(PyValueError::new_err(format!(
-            "{name}: expected a float array, got dtype {}",
-            dtype_name(arr)
-        )));
-    };
+    let v = f32_elements(arr, name, "a float array")?;
     let mut a = [0.0f32; 7];
     a.copy_from_slice(&v);
     if a.iter().any(|x| !x.is_finite()) {
