@@ -67,17 +67,8 @@ pub fn load_depth_mm(path: &Path) -> Result<DepthMap> {
 
 /// Writes `bytes` to `path` atomically: a temporary sibling file, then a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    write_atomic_with(path, |tmp| std::fs::write(tmp, bytes))
-}
-
-/// Writes `path` atomically through `write`, which fills the temporary sibling it is given
-/// (for writers that stream instead of building the bytes in memory); then a rename.
-pub fn write_atomic_with(
-    path: &Path,
-    write: impl FnOnce(&Path) -> std::io::Result<()>,
-) -> Result<()> {
     let tmp = tmp_sibling(path);
-    write(&tmp)
+    std::fs::write(&tmp, bytes)
         .and_then(|()| std::fs::rename(&tmp, path))
         .map_err(|source| {
             let _ = std::fs::remove_file(&tmp);

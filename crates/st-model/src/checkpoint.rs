@@ -455,18 +455,18 @@ pub fn read_tensors(path: &Path, dev: &Device) -> Result<HashMap<String, Tensor>
 }
 
 /// Writes named tensors as a safetensors file, atomically (names sorted), with the
-/// `{"format": "pt"}` metadata that transformers' `from_pretrained` requires; streamed to the
-/// file tensor by tensor (no second copy of the file's bytes in memory).
+/// `{"format": "pt"}` metadata that transformers' `from_pretrained` requires.
 pub fn write_tensors(path: &Path, tensors: &BTreeMap<String, Tensor>) -> Result<()> {
     let data: Vec<(&String, &Tensor)> = tensors.iter().collect();
     let meta = Some(std::collections::HashMap::from([(
         "format".to_string(),
         "pt".to_string(),
     )]));
-    st_core::io::write_atomic_with(path, |tmp| {
-        safetensors::serialize_to_file(data, meta, tmp)
-            .map_err(|e| std::io::Error::other(format!("safetensors: {e}")))
+    let bytes = safetensors::serialize(data, meta).map_err(|e| ModelError::Safetensors {
+        path: path.to_path_buf(),
+        message: e.to_string(),
     })?;
+    st_core::io::write_atomic(path, &bytes)?;
     Ok(())
 }
 
