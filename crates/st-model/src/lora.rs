@@ -11,7 +11,8 @@
 //! [`Adapters::attach`] wraps every linear layer whose module name matches a target (peft's rule:
 //! the name equals the target or ends with `.target`); [`Adapters::save`] writes
 //! `adapter_model.safetensors` (peft's names: `base_model.model.NAME.lora_A.weight`) and
-//! `adapter_config.json`; [`merged_weights`] gives `W + (alpha / r) B A` for the HF layout.
+//! `adapter_config.json`; [`SavedAdapters`] merges a saved folder as `W + (alpha / r) B A` into
+//! stored weights one at a time, without a model.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -667,19 +668,6 @@ impl Adapters {
     pub fn set_training(&self, on: bool) {
         self.state.set_training(on);
     }
-}
-
-/// `W + (alpha / r) B A` for every adapted layer of `model`, keyed by the checkpoint name of
-/// the weight (`NAME.weight`).
-pub fn merged_weights(model: &mut SpatialVla) -> Result<BTreeMap<String, Tensor>> {
-    let mut out = BTreeMap::new();
-    model.for_each_linear(&mut |name: &str, lin: &mut Linear| {
-        if let Linear::Lora(l) = lin {
-            out.insert(format!("{name}.weight"), l.merged_weight()?);
-        }
-        Ok(())
-    })?;
-    Ok(out)
 }
 
 /// A saved adapter folder read without a model, to merge into stored weights one at a time
