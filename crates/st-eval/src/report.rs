@@ -39,6 +39,18 @@ pub struct EpisodeResult {
     pub video: Option<String>,
 }
 
+impl EpisodeResult {
+    /// The episode's summed sparse reward (its success steps).
+    fn sum_reward(&self) -> f64 {
+        self.success_steps as f64
+    }
+
+    /// The episode's largest step reward: 1 when it succeeded at any step.
+    fn max_reward(&self) -> f64 {
+        f64::from(u8::from(self.success_steps > 0))
+    }
+}
+
 /// Rates over a set of episodes: ours (GCS/SR as fractions with their counts) and LeRobot's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Rates {
@@ -76,8 +88,8 @@ impl Rates {
             g += usize::from(e.gcs);
             s += usize::from(e.sr);
             wall += e.wall_s;
-            sum_reward += e.success_steps as f64;
-            max_reward += f64::from(u8::from(e.success_steps > 0));
+            sum_reward += e.sum_reward();
+            max_reward += e.max_reward();
             video_paths.extend(e.video.clone());
         }
         let mean = |v: f64| if n == 0 { 0.0 } else { v / n as f64 };
@@ -162,11 +174,8 @@ impl EvalInfo {
                     task: t.alias().to_string(),
                     rates: Rates::of(eps.iter().copied()),
                     metrics: TaskMetrics {
-                        sum_rewards: eps.iter().map(|e| e.success_steps as f64).collect(),
-                        max_rewards: eps
-                            .iter()
-                            .map(|e| f64::from(u8::from(e.success_steps > 0)))
-                            .collect(),
+                        sum_rewards: eps.iter().map(|e| e.sum_reward()).collect(),
+                        max_rewards: eps.iter().map(|e| e.max_reward()).collect(),
                         successes: eps.iter().map(|e| e.sr).collect(),
                         video_paths: eps.iter().filter_map(|e| e.video.clone()).collect(),
                     },

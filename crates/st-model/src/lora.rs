@@ -298,13 +298,7 @@ impl LoraLinear {
 
     /// `W + (alpha / r) B A` (in the base weight's dtype).
     pub fn merged_weight(&self) -> candle_core::Result<Tensor> {
-        let w = self.base.weight();
-        let delta = (self
-            .b
-            .to_dtype(DType::F32)?
-            .matmul(&self.a.to_dtype(DType::F32)?)?
-            * self.scale)?;
-        (w.to_dtype(DType::F32)? + delta)?.to_dtype(w.dtype())
+        merged(self.base.weight(), &self.b, &self.a, self.scale)
     }
 
     fn dropout_input(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
@@ -670,6 +664,12 @@ impl Adapters {
     }
 }
 
+/// `w + scale * B A`, computed in f32 and returned in `w`'s dtype.
+fn merged(w: &Tensor, b: &Tensor, a: &Tensor, scale: f64) -> candle_core::Result<Tensor> {
+    let delta = (b.to_dtype(DType::F32)?.matmul(&a.to_dtype(DType::F32)?)? * scale)?;
+    (w.to_dtype(DType::F32)? + delta)?.to_dtype(w.dtype())
+}
+
 /// A saved adapter folder read without a model, to merge into stored weights one at a time
 /// (an export of a 4B model then holds one shard and the adapters, not the model).
 #[derive(Debug)]
@@ -718,10 +718,8 @@ impl SavedAdapters {
         let Some((b, a)) = self.pairs.get(name) else {
             return Ok(w.clone());
         };
-        let delta = (b.to_dtype(DType::F32)?.matmul(&a.to_dtype(DType::F32)?)? * self.scale)?;
-        let merged = (w.to_dtype(DType::F32)? + delta)
-            .map_err(|e| ModelError::Config(format!("merging the adapter of `{name}`: {e}")))?;
-        Ok(merged.to_dtype(w.dtype())?)
+        merged(w, b, a, self.scale)
+            .map_err(|e| ModelError::Config(format!("merging the adapter of `{name}`: {e}")))
     }
 }
 
