@@ -49,14 +49,17 @@ def time_model(d, reps):
     torch.set_num_threads(2)
     m = PaliGemmaForConditionalGeneration.from_pretrained(d, attn_implementation="eager").eval()
     ids, px = inputs(m.config, torch)
+    # The whole prompt is the prefix (bidirectional), as in candle. transformers 4.47 treats every
+    # prefill token so; >= 4.50 only those whose token type is 0, and is causal without them.
+    kw = dict(input_ids=ids, pixel_values=px, token_type_ids=torch.zeros_like(ids),
+              attention_mask=torch.ones_like(ids))
     out = {}
     with torch.no_grad():
-        out["forward_cpu_s"] = min_cpu(reps, lambda: m(input_ids=ids, pixel_values=px))
+        out["forward_cpu_s"] = min_cpu(reps, lambda: m(**kw))
         res = {}
 
         def gen():
-            res["g"] = m.generate(input_ids=ids, pixel_values=px, max_new_tokens=13,
-                                  min_new_tokens=13, do_sample=False)
+            res["g"] = m.generate(**kw, max_new_tokens=13, min_new_tokens=13, do_sample=False)
         out["generate13_cpu_s"] = min_cpu(reps, gen)
     out["tokens"] = res["g"][0, ids.shape[1]:].tolist()
     print(json.dumps(out))

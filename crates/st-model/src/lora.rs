@@ -371,7 +371,8 @@ pub struct LoraConfig {
         serialize_with = "serialize_init"
     )]
     pub init: LoraInit,
-    /// Seed of `A`'s initialisation and of the dropout masks.
+    /// Seed of `A`'s initialisation and of the dropout masks (training only: not written to
+    /// `adapter_config.json`).
     #[serde(default)]
     pub seed: u64,
 }
@@ -638,6 +639,9 @@ impl Adapters {
             o.insert("bias".into(), "none".into());
             o.insert("task_type".into(), "CAUSAL_LM".into());
             o.insert("base_model_name_or_path".into(), base.into());
+            // The seed drives training only (A's draw, dropout masks; a run's own config keeps
+            // it); peft warns about a key its LoraConfig lacks.
+            o.remove("seed");
         }
         let path = dir.join(ADAPTER_CONFIG);
         let text = serde_json::to_string_pretty(&v).map_err(|e| ModelError::Json {

@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# The paper's comparison on the eggplant task with on-policy data (EXPERIMENTS.md section 12):
+# each arm (traces C/30, no traces) rolls checkpoints/default out with its own traces on new
+# layouts, the reactive expert labels every visited state (DAgger, beta 0.5), the rollouts join
+# section 11's 116 expert episodes, and the arm fine-tunes the default on them; then both arms
+# and the base are evaluated on the same 100 held-out eggplant layouts.
+# Usage: tools/experiments/traces_eggplant_dagger.sh EXP [STVLA]; every stage skips what is done,
+# so running it again after an interruption resumes (training through `stvla train resume`).
+set -euo pipefail
+EXP=${1:?usage: traces_eggplant_dagger.sh EXP [STVLA]}
+B=${2:-stvla}
+ROOT="$(cd "$(dirname "$0")/../.." && pwd)"
+export RAYON_NUM_THREADS=${RAYON_NUM_THREADS:-1}
+ROLLOUTS=${ROLLOUTS:-1000..1150}
+mkdir -p "$EXP"
+STORE="$EXP/store"
+# Section 11's expert episodes (random:300, 0..120): reruns skip what is stored.
+"$B" -q sim record --expert reactive --layouts random:300 --tasks eggplant --episodes 0..60 \
+  --seed 11 --width 320 --height 240 --only-successful --out "$STORE"
+"$B" -q sim record --expert reactive --layouts random:300 --tasks eggplant --episodes 60..120 \
+  --perturb-steps 6 --seed 12 --width 320 --height 240 --only-successful --out "$STORE"
+arm() {
+  local T=$1 S="$EXP/store_$1" RUN="$EXP/run_$1"
+  [ -d "$S" ] || { cp -r "$STORE" "$S.tmp" && mv "$S.tmp" "$S"; }
+  # On-policy data: the default with this arm's traces, the expert executing half the steps.
+  "$B" -q sim record --policy "$ROOT/checkpoints/default" --traces "$T" --beta 0.5 \
+    --layouts random:300 --tasks eggplant --episodes "$ROLLOUTS" --seed 21 --width 320 \
+    --height 240 --out "$S"
+  if [ -f "$RUN/final/model.safetensors" ]; then :
+  elif [ -d "$RUN/checkpoints" ]; then "$B" train resume "$RUN" --no-progress
+  else
+    "$B" train --base "$ROOT/checkpoints/default" --mode full --data "$S" --val-episodes 4 \
+      --traces "$T" --stats base --epochs 1 --batch-size 8 --lr 1e-4 --warmup-steps 50 \
+      --schedule cosine --seed 0 --checkpoint-every 250 --no-progress --out "$RUN"
+  fi
+  [ -f "$EXP/ck_$T/config.json" ] || "$B" train export "$RUN" --out "$EXP/ck_$T"
+  "$B" eval --policy "$EXP/ck_$T" --traces "$T" --layouts random:200 --tasks eggplant \
+    --episodes 0..100 --width 320 --height 240 --seed 0 --jobs 1 --video-width 0 \
+    --out "$EXP/ev_$T"
+}
+# The two arms side by side, one thread each.
+arm none > "$EXP/arm_none.log" 2>&1 &
+arm c > "$EXP/arm_c.log" 2>&1 &
+wait %1 && wait %2
+# The base itself on the same episodes, for the paired comparison.
+"$B" eval --policy "$ROOT/checkpoints/default" --traces none --layouts random:200 \
+  --tasks eggplant --episodes 0..100 --width 320 --height 240 --seed 0 --jobs 1 \
+  --video-width 0 --out "$EXP/ev_base"
+python3 "$ROOT/tools/experiments/compare.py" "$EXP/ev_base" "$EXP/ev_none" "$EXP/ev_c"
