@@ -165,9 +165,9 @@ mod tests {
     use candle_core::Device;
 
     #[test]
-    fn matches_torch_adamw_first_steps() {
-        // torch.optim.AdamW([w], lr=0.1, weight_decay=0.01), w = [1, -2], grads [0.5, 0.25]
-        // then [-1, 2], against PyTorch's update rule written out in f64 below.
+    fn matches_the_update_rule_written_out() {
+        // AdamW(lr=0.1, weight_decay=0.01), w = [1, -2], grads [0.5, 0.25] then [-1, 2], against
+        // the update rule written out in f64 below (tests/optim_torch.rs: against PyTorch itself).
         let dev = Device::Cpu;
         let mut vars = BTreeMap::new();
         vars.insert(
