@@ -14,6 +14,8 @@
 //! The result has `T - 2` targets; `frames[i]` is the raw step index whose observation goes with
 //! `actions[i]`. With `state_deltas` off, `drop_last` alone decides whether the last step goes.
 
+use st_core::episode::EpisodeMeta;
+
 use crate::error::{DataError, Result};
 
 /// Which parts of the transform to apply.
@@ -134,9 +136,78 @@ pub fn build_targets(
     })
 }
 
+/// How a recorded episode's labels relate to what its robot executed, read from the metadata
+/// `stvla sim record` writes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Execution {
+    /// Every step executed its label (demonstrations, Bridge).
+    Labelled,
+    /// The first `n` steps executed random actions (`sim record --perturb-steps n`); their
+    /// labels are the expert's actions in the states those reached.
+    Perturbed(usize),
+    /// A learner executed some steps (`sim record --policy`, DAgger's mixture with the
+    /// expert's share `beta` below 1); which ones is not recorded, every label is the expert's.
+    Learner {
+        /// The expert's share of the executed actions.
+        beta: f64,
+    },
+}
+
+impl Execution {
+    /// Reads `perturb_steps` and `dagger_beta` from `meta.extra` (absent: labelled).
+    pub fn of(meta: &EpisodeMeta) -> Result<Self> {
+        let num = |key: &str| -> Result<Option<f64>> {
+            meta.extra
+                .get(key)
+                .map(|v| {
+                    v.parse::<f64>().map_err(|_| {
+                        DataError::Invalid(format!(
+                            "episode {} ({}): metadata `{key}` = `{v}` is not a number",
+                            meta.episode_id, meta.task
+                        ))
+                    })
+                })
+                .transpose()
+        };
+        if let Some(beta) = num("dagger_beta")?.filter(|&b| b < 1.0) {
+            return Ok(Self::Learner { beta });
+        }
+        Ok(match num("perturb_steps")? {
+            Some(n) if n >= 1.0 => Self::Perturbed(n as usize),
+            _ => Self::Labelled,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn meta(extra: &[(&str, &str)]) -> EpisodeMeta {
+        let mut m = EpisodeMeta {
+            episode_id: "7".into(),
+            task: "widowx_spoon_on_towel".into(),
+            ..EpisodeMeta::default()
+        };
+        for (k, v) in extra {
+            m.extra.insert((*k).into(), (*v).into());
+        }
+        m
+    }
+
+    #[test]
+    fn execution_reads_the_recording_metadata() {
+        assert_eq!(Execution::of(&meta(&[])).unwrap(), Execution::Labelled);
+        let p = meta(&[("perturb_steps", "6")]);
+        assert_eq!(Execution::of(&p).unwrap(), Execution::Perturbed(6));
+        let d = meta(&[("dagger_beta", "0.5"), ("perturb_steps", "6")]);
+        assert_eq!(Execution::of(&d).unwrap(), Execution::Learner { beta: 0.5 });
+        // The expert alone (beta 1) executed every label.
+        let e = meta(&[("dagger_beta", "1")]);
+        assert_eq!(Execution::of(&e).unwrap(), Execution::Labelled);
+        let err = Execution::of(&meta(&[("perturb_steps", "many")])).unwrap_err();
+        assert!(err.to_string().contains("episode 7"), "{err}");
+    }
 
     #[test]
     fn angle_deltas_wrap_across_pi() {

@@ -16,7 +16,7 @@ use st_core::DepthSource;
 use st_data::rlds::rlds_to_store;
 use st_data::samples::{SampleConfig, SampleDepth, SampleIter, SampleTracker, TrainingSample};
 use st_data::stats::{DatasetStats, StatsAccumulator};
-use st_data::targets::build_targets;
+use st_data::targets::{build_targets, Execution};
 use st_data::{EpisodeStore, RldsOptions, TfdsDataset};
 use st_model::action_tokenizer::{normalize, ActionTokenizer};
 use st_model::bins::fit_bin_policy;
@@ -392,9 +392,23 @@ pub fn load_dataset(
         split_episodes(store.len(), cfg.episodes, cfg.val_episodes, cfg.seed)?;
     let tcfg = cfg.targets.config();
     let mut first_actions = Vec::with_capacity(train_episodes.len());
+    let (mut learner, mut perturbed) = (0usize, 0usize);
     for &e in &train_episodes {
         let (actions, states) = store.read_actions_states(e)?;
         first_actions.push(build_targets(&actions, &states, &tcfg)?.actions);
+        match Execution::of(&store.read_meta(e)?)? {
+            Execution::Learner { .. } => learner += 1,
+            Execution::Perturbed(_) => perturbed += 1,
+            Execution::Labelled => {}
+        }
+    }
+    if tcfg.state_deltas && learner + perturbed > 0 {
+        tracing::warn!(
+            "{learner} of the {} training episodes were recorded with a learner acting (DAgger) \
+             and {perturbed} start with random actions: state-delta targets train on what those \
+             steps executed, not on the expert's labels (--targets actions trains on the labels)",
+            train_episodes.len()
+        );
     }
     if first_actions.iter().all(Vec::is_empty) {
         return Err(TrainError::Data(format!(

@@ -217,6 +217,28 @@ fn dagger_rounds_aggregate_expert_labelled_rollouts_and_resume() {
     );
     assert!(!ok);
     assert!(err.contains("never saw"), "{err}");
+    // Plain training on the rollouts with state-delta targets says what it trains on.
+    let (ok, _, err) = stvla(&[
+        "train",
+        "--base",
+        p(&base),
+        "--mode",
+        "full",
+        "--data",
+        p(&store_a),
+        "--traces",
+        "none",
+        "--stop-after",
+        "1",
+        "--no-progress",
+        "--out",
+        p(&tmp.path().join("plain_on_rollouts")),
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("8 of the") && err.contains("recorded with a learner acting"),
+        "{err}"
+    );
 }
 
 #[test]
