@@ -3,7 +3,8 @@
 # 13): 25 new reactive-expert episodes per task, then `stvla train --dagger-rounds 1` (100
 # rollouts per task of the default with traces TRACES, the expert executing half the steps,
 # every state labelled by the expert; one epoch of full training from the default on the
-# aggregate), then the round's checkpoint on SimplerEnv's 96 canonical episodes (640x480) and on
+# aggregate, on `stvla train`'s default state-delta targets: the executed motion, which section
+# 12 found best for SR without traces and ruinous with them), then the round's checkpoint on SimplerEnv's 96 canonical episodes (640x480) and on
 # 100 held-out layouts per task (random:200, 320x240).
 # Usage: tools/experiments/dagger_all.sh EXP [STVLA]; TRACES=c by default. Every stage skips
 # what is done; the round resumes (`stvla train resume EXP/dag`).
