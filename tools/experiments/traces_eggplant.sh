@@ -1,29 +1,43 @@
 #!/usr/bin/env bash
-# The paper's comparison on the one task the default checkpoint solves (EXPERIMENTS.md section
-# 11): fine-tune checkpoints/default on the same new eggplant episodes with and without Spatial
-# Traces (variant C, buffer 30), then evaluate both on 100 held-out eggplant layouts.
-# Usage: tools/experiments/traces_eggplant.sh EXP [STVLA]; every stage skips what is done, so
-# running it again after an interruption resumes (training through `stvla train resume`).
+# The paper's comparison on the eggplant task, the one the default checkpoint solves
+# (EXPERIMENTS.md sections 11 and 12): each arm (traces C/30, no traces) fine-tunes
+# checkpoints/default on 116 new expert episodes plus, for section 12, its own on-policy data:
+# rollouts of the default with the arm's traces on new layouts, every visited state labelled by
+# the reactive expert (DAgger, beta 0.5). Then both arms and the base are evaluated on the same
+# 100 held-out eggplant layouts.
+#   section 11: ROLLOUTS= TARGETS=state-deltas tools/experiments/traces_eggplant.sh EXP [STVLA]
+#   section 12: tools/experiments/traces_eggplant.sh EXP [STVLA]   (TARGETS=state-deltas too)
+# Every stage skips what is done, so running it again after an interruption resumes (training
+# through `stvla train resume`).
 set -euo pipefail
 EXP=${1:?usage: traces_eggplant.sh EXP [STVLA]}
 B=${2:-stvla}
 ROOT="$(cd "$(dirname "$0")/../.." && pwd)"
 export RAYON_NUM_THREADS=${RAYON_NUM_THREADS:-1}
+ROLLOUTS=${ROLLOUTS-1000..1150}
+# The training targets: `actions`, the recorded labels (the expert's actions: DAgger proper), or
+# `state-deltas` (stvla train's default, SpatialVLA's): the executed motion, half of it the
+# learner's own. Section 12 measured both (run folders /work/runs/t3 and /work/runs/t2).
+TARGETS=${TARGETS:-actions}
 mkdir -p "$EXP"
 STORE="$EXP/store"
-# New layouts (random:300, never the base's random:100 nor the evaluation's random:200): half
-# plain, half starting after 6 random actions; successful episodes only. Reruns skip what is stored.
+# Section 11's expert episodes (random:300, 0..120): reruns skip what is stored.
 "$B" -q sim record --expert reactive --layouts random:300 --tasks eggplant --episodes 0..60 \
   --seed 11 --width 320 --height 240 --only-successful --out "$STORE"
 "$B" -q sim record --expert reactive --layouts random:300 --tasks eggplant --episodes 60..120 \
   --perturb-steps 6 --seed 12 --width 320 --height 240 --only-successful --out "$STORE"
 arm() {
-  local T=$1 RUN="$EXP/run_$1"
-  if [ -f "$RUN/final/model.safetensors" ] || [ -f "$RUN/final/adapter_config.json" ]; then :
+  local T=$1 S="$EXP/store_$1" RUN="$EXP/run_$1"
+  [ -d "$S" ] || { cp -r "$STORE" "$S.tmp" && mv "$S.tmp" "$S"; }
+  # On-policy data: the default with this arm's traces, the expert executing half the steps.
+  [ -z "$ROLLOUTS" ] || "$B" -q sim record --policy "$ROOT/checkpoints/default" --traces "$T" --beta 0.5 \
+    --layouts random:300 --tasks eggplant --episodes "$ROLLOUTS" --seed 21 --width 320 \
+    --height 240 --out "$S"
+  if [ -f "$RUN/final/model.safetensors" ]; then :
   elif [ -d "$RUN/checkpoints" ]; then "$B" train resume "$RUN" --no-progress
   else
-    "$B" train --base "$ROOT/checkpoints/default" --mode full --data "$STORE" --val-episodes 4 \
-      --traces "$T" --stats base --epochs 1 --batch-size 8 --lr 1e-4 --warmup-steps 50 \
+    "$B" train --base "$ROOT/checkpoints/default" --mode full --data "$S" --val-episodes 4 \
+      --traces "$T" --targets "$TARGETS" --stats base --epochs 1 --batch-size 8 --lr 1e-4 --warmup-steps 50 \
       --schedule cosine --seed 0 --checkpoint-every 250 --no-progress --out "$RUN"
   fi
   [ -f "$EXP/ck_$T/config.json" ] || "$B" train export "$RUN" --out "$EXP/ck_$T"
