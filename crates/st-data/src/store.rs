@@ -57,7 +57,7 @@ pub const FORMAT_NAME: &str = "stvla-episode-store";
 /// The format version this code writes and reads.
 pub const FORMAT_VERSION: u32 = 1;
 
-/// An episode's per-step actions and states ([`EpisodeStore::read_actions_states`]).
+/// An episode's per-step actions and states ([`EpisodeStore::read_meta_and_actions`]).
 pub type ActionsStates = (Vec<[f32; 7]>, Vec<[f32; 7]>);
 
 /// One line of `index.json`.
@@ -401,12 +401,14 @@ impl EpisodeStore {
         Ok(json.meta)
     }
 
-    /// The actions and states of episode `index` from its `episode.json` alone (no frames read),
-    /// for what needs only the targets (statistics, grid fitting).
-    pub fn read_actions_states(&self, index: usize) -> Result<ActionsStates> {
+    /// The metadata, actions and states of episode `index` from one read of its `episode.json`
+    /// (no frames read), for what needs only the targets and how they were recorded
+    /// (statistics, grid fitting).
+    pub fn read_meta_and_actions(&self, index: usize) -> Result<(EpisodeMeta, ActionsStates)> {
         let path = self.episode_dir(index)?.join("episode.json");
         let json: EpisodeJson = read_json(&path)?;
-        Ok(json.steps.iter().map(|s| (s.action, s.state)).unzip())
+        let actions_states = json.steps.iter().map(|s| (s.action, s.state)).unzip();
+        Ok((json.meta, actions_states))
     }
 
     /// `n` distinct episode indices chosen by `seed` (sorted ascending); the same seed gives the
@@ -485,7 +487,8 @@ mod tests {
         assert!(store.entries()[0].has_depth);
         assert_eq!(store.read_episode(0).unwrap(), a);
         assert_eq!(store.read_episode(1).unwrap(), b);
-        let (acts, states) = store.read_actions_states(0).unwrap();
+        let (meta, (acts, states)) = store.read_meta_and_actions(0).unwrap();
+        assert_eq!(meta, a.meta);
         assert_eq!(acts, a.actions());
         assert_eq!(states, a.states());
         assert_eq!(store.read_meta(1).unwrap(), b.meta);

@@ -394,15 +394,17 @@ pub fn load_dataset(
     let mut first_actions = Vec::with_capacity(train_episodes.len());
     let (mut learner, mut perturbed) = (0usize, 0usize);
     for &e in &train_episodes {
-        let (actions, states) = store.read_actions_states(e)?;
+        let (meta, (actions, states)) = store.read_meta_and_actions(e)?;
         first_actions.push(build_targets(&actions, &states, &tcfg)?.actions);
-        match Execution::of(&store.read_meta(e)?)? {
-            Execution::Learner { .. } => learner += 1,
-            Execution::Perturbed(_) => perturbed += 1,
-            Execution::Labelled => {}
+        if tcfg.state_deltas {
+            match Execution::of(&meta)? {
+                Execution::Learner { .. } => learner += 1,
+                Execution::Perturbed(_) => perturbed += 1,
+                Execution::Labelled => {}
+            }
         }
     }
-    if tcfg.state_deltas && learner + perturbed > 0 {
+    if learner + perturbed > 0 {
         tracing::warn!(
             "{learner} of the {} training episodes were recorded with a learner acting (DAgger) \
              and {perturbed} start with random actions: state-delta targets train on what those \
