@@ -21,6 +21,18 @@ pub struct AdamWParams {
     pub weight_decay: f64,
 }
 
+impl Default for AdamWParams {
+    /// `torch.optim.AdamW`'s defaults: betas (0.9, 0.999), eps 1e-8, weight decay 0.01.
+    fn default() -> Self {
+        Self {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.01,
+        }
+    }
+}
+
 /// AdamW over named variables. The update runs as one fused loop per variable over its f32
 /// values (candle's per-op path allocated ten temporaries per variable and took most of a tiny
 /// model's step).
@@ -174,13 +186,7 @@ mod tests {
             "w".to_string(),
             Var::from_vec(vec![1f32, -2.0], 2, &dev).unwrap(),
         );
-        let params = AdamWParams {
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            weight_decay: 0.01,
-        };
-        let mut opt = AdamW::new(&vars, params).unwrap();
+        let mut opt = AdamW::new(&vars, AdamWParams::default()).unwrap();
         for g in [[0.5f32, 0.25], [-1.0, 2.0]] {
             let mut grads = BTreeMap::new();
             grads.insert("w".to_string(), Tensor::new(&g, &dev).unwrap());

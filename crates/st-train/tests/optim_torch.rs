@@ -4,28 +4,16 @@
 
 #![allow(clippy::unwrap_used, reason = "tests")]
 
+mod common;
+
 use std::collections::BTreeMap;
 
 use candle_core::{Device, Tensor, Var};
+use common::max_abs;
 use st_train::optim::{clip_grad_norm, AdamW, AdamWParams};
 
 fn values(t: &Tensor) -> Vec<f32> {
     t.flatten_all().unwrap().to_vec1::<f32>().unwrap()
-}
-
-/// Largest absolute difference; NaN anywhere (or a length mismatch) is infinitely far.
-fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
-    if a.len() != b.len() {
-        return f32::INFINITY;
-    }
-    a.iter().zip(b).fold(0f32, |m, (x, y)| {
-        let d = (x - y).abs();
-        if d.is_nan() {
-            f32::INFINITY
-        } else {
-            m.max(d)
-        }
-    })
 }
 
 #[test]
@@ -39,13 +27,8 @@ fn clip_and_adamw_match_pytorch_step_by_step() {
     let mut vars = BTreeMap::new();
     vars.insert("b".to_string(), Var::from_tensor(&t["b0"]).unwrap());
     vars.insert("w".to_string(), Var::from_tensor(&t["w0"]).unwrap());
-    let params = AdamWParams {
-        beta1: 0.9,
-        beta2: 0.999,
-        eps: 1e-8,
-        weight_decay: 0.01,
-    };
-    let mut opt = AdamW::new(&vars, params).unwrap();
+    // The fixture's hyper-parameters are PyTorch's defaults.
+    let mut opt = AdamW::new(&vars, AdamWParams::default()).unwrap();
     let lrs = values(&t["lr"]);
     let norms = values(&t["norm"]);
     for k in 0..lrs.len() {
@@ -57,9 +40,7 @@ fn clip_and_adamw_match_pytorch_step_by_step() {
         assert!(rel < 1e-5, "step {k}: norm {norm}, PyTorch's {}", norms[k]);
         opt.step(&vars, &grads, f64::from(lrs[k])).unwrap();
         for name in ["w", "b"] {
-            let ours = values(vars[name].as_tensor());
-            let torch = values(&t[&format!("{name}.{k}")]);
-            let d = max_abs_diff(&ours, &torch);
+            let d = max_abs(vars[name].as_tensor(), &t[&format!("{name}.{k}")]);
             // Values are O(1) and move by ~lr per step: 1e-6 is a few f32 ulps, far below one
             // step's change, so a wrong moment, bias correction, decay or clip fails.
             assert!(d < 1e-6, "step {k} `{name}`: max |ours - PyTorch| = {d}");
