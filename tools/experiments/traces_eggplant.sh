@@ -7,18 +7,22 @@
 # 100 held-out eggplant layouts.
 #   section 11: ROLLOUTS= TARGETS=state-deltas tools/experiments/traces_eggplant.sh EXP [STVLA]
 #   section 12: tools/experiments/traces_eggplant.sh EXP [STVLA]   (TARGETS=state-deltas too)
+#   section 14: STATS=data tools/experiments/traces_eggplant.sh EXP [STVLA]
 # Every stage skips what is done, so running it again after an interruption resumes (training
 # through `stvla train resume`).
 set -euo pipefail
 EXP=${1:?usage: traces_eggplant.sh EXP [STVLA]}
 B=${2:-stvla}
-ROOT="$(cd "$(dirname "$0")/../.." && pwd)"
+ROOT=${ROOT:-"$(cd "$(dirname "$0")/../.." && pwd)"}
 export RAYON_NUM_THREADS=${RAYON_NUM_THREADS:-1}
 ROLLOUTS=${ROLLOUTS-1000..1150}
 # The training targets: `actions`, the recorded labels (the expert's actions: DAgger proper), or
 # `state-deltas` (stvla train's default, SpatialVLA's): the executed motion, half of it the
 # learner's own. Section 12 measured both (run folders /work/runs/t3 and /work/runs/t2).
 TARGETS=${TARGETS:-actions}
+# The action statistics: `base` (the default's, fitted to state deltas) or `data` (refitted to
+# this store's targets; the base's action grids stay). Section 14 measured `data` on the labels.
+STATS=${STATS:-base}
 mkdir -p "$EXP"
 STORE="$EXP/store"
 # Section 11's expert episodes (random:300, 0..120): reruns skip what is stored.
@@ -37,7 +41,7 @@ arm() {
   elif [ -d "$RUN/checkpoints" ]; then "$B" train resume "$RUN" --no-progress
   else
     "$B" train --base "$ROOT/checkpoints/default" --mode full --data "$S" --val-episodes 4 \
-      --traces "$T" --targets "$TARGETS" --stats base --epochs 1 --batch-size 8 --lr 1e-4 --warmup-steps 50 \
+      --traces "$T" --targets "$TARGETS" --stats "$STATS" --epochs 1 --batch-size 8 --lr 1e-4 --warmup-steps 50 \
       --schedule cosine --seed 0 --checkpoint-every 250 --no-progress --out "$RUN"
   fi
   [ -f "$EXP/ck_$T/config.json" ] || "$B" train export "$RUN" --out "$EXP/ck_$T"

@@ -3,7 +3,7 @@
 
 use std::sync::atomic::AtomicBool;
 
-use candle_core::{Device, Tensor};
+use candle_core::Tensor;
 use st_core::{DepthMap, Rgb8Image};
 
 use crate::action_tokenizer::{unnormalize, ActionTokenizer};
@@ -54,7 +54,7 @@ pub fn act(
     req: &ActRequest<'_>,
 ) -> Result<ActOutput> {
     let cfg = model.config();
-    let dev = Device::Cpu;
+    let dev = model.device();
     let s = cfg.vision_config.image_size;
     let k_entry = processor
         .intrinsic_config

@@ -374,6 +374,8 @@ impl Checkpoint {
 
     /// Builds the model; a missing tensor or a wrong shape/dtype is an error naming the tensor.
     pub fn load_model(&self, opts: &LoadOptions) -> Result<SpatialVla> {
+        let bytes = self.weight_bytes(opts.dtype, |n| !n.starts_with("vision_zoe_model."));
+        crate::device::check_fits(&opts.device, bytes, &self.dir.display().to_string())?;
         SpatialVla::new(&self.config, opts.mode, self.var_builder(opts)).map_err(|e| {
             ModelError::Checkpoint {
                 dir: self.dir.clone(),
@@ -391,12 +393,24 @@ impl Checkpoint {
                 message: "use_vision_zoe is false: the checkpoint carries no ZoeDepth".into(),
             });
         };
+        let bytes = self.weight_bytes(opts.dtype, |n| n.starts_with("vision_zoe_model."));
+        crate::device::check_fits(&opts.device, bytes, &self.dir.display().to_string())?;
         ZoeDepth::new(&cfg, self.var_builder(opts).pp("vision_zoe_model")).map_err(|e| {
             ModelError::Checkpoint {
                 dir: self.dir.clone(),
                 message: e.to_string(),
             }
         })
+    }
+
+    /// Bytes of the tensors whose names pass `keep`, once loaded as `dtype`.
+    fn weight_bytes(&self, dtype: DType, keep: impl Fn(&str) -> bool) -> usize {
+        self.store
+            .entries
+            .iter()
+            .filter(|(n, _)| keep(n))
+            .map(|(_, e)| e.shape.iter().product::<usize>() * dtype.size_in_bytes())
+            .sum()
     }
 
     /// Loads `tokenizer.json` with the `tokenizers` crate.

@@ -66,8 +66,7 @@ impl ZoeDepthEstimator {
 
     /// Depth (metres) at the model's input size, `size` x `size`.
     pub fn estimate_square(&self, rgb: &Rgb8Image) -> Result<DepthMap> {
-        let dev = Device::Cpu;
-        let px = preprocess::rgb_to_pixels(rgb, self.size, &dev)?;
+        let px = preprocess::rgb_to_pixels(rgb, self.size, self.model.device())?;
         let d = self.model.spatialvla_depth(&px)?;
         let data: Vec<f32> = d.to_dtype(DType::F32)?.flatten_all()?.to_vec1()?;
         Ok(DepthMap::from_raw(self.size, self.size, data)?)

@@ -26,6 +26,9 @@ pub enum ModelError {
     /// A configuration value is inconsistent or unsupported.
     #[error("config: {0}")]
     Config(String),
+    /// A device or precision cannot be used (`--device`, `--dtype`, GPU memory).
+    #[error("{0}")]
+    Device(String),
     /// A safetensors file is unreadable or truncated.
     #[error("{path}: not a valid safetensors file: {message}")]
     Safetensors {

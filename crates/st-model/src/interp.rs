@@ -3,8 +3,8 @@
 //! taps at the border) and `F.pad(mode="reflect")`, on `[B, C, H, W]` tensors.
 //!
 //! The source coordinates and weights are computed in f32 exactly as PyTorch's CPU kernels do;
-//! the resize itself runs separably (rows, then columns) on the host, so a GPU tensor makes a
-//! round trip through host memory.
+//! on the CPU the resize runs separably (rows, then columns) over the taps; on other devices it
+//! is two matrix products with the dense interpolation matrices, on the device.
 
 use candle_core::{DType, Device, Result, Tensor};
 
@@ -118,6 +118,9 @@ pub fn resize(
     if h == 0 || w == 0 || out_h == 0 || out_w == 0 {
         candle_core::bail!("resize: empty size {h}x{w} -> {out_h}x{out_w}");
     }
+    if !x.device().is_cpu() {
+        return resize_matmul(x, out_h, out_w, mode, align_corners);
+    }
     let planes = b * c;
     let src = x
         .to_device(&Device::Cpu)?
@@ -158,6 +161,37 @@ pub fn resize(
         .to_device(x.device())
 }
 
+/// The dense `[out, input]` matrix of one axis's taps.
+fn tap_matrix(input: usize, output: usize, mode: Mode, align_corners: bool) -> Vec<f32> {
+    let mut m = vec![0f32; output * input];
+    for (o, t) in taps(input, output, mode, align_corners).iter().enumerate() {
+        for k in 0..t.n {
+            m[o * input + t.idx[k]] += t.w[k];
+        }
+    }
+    m
+}
+
+/// [`resize`] as `W_h x W_w^T` on `x`'s device (f32), for devices without the host loop.
+fn resize_matmul(
+    x: &Tensor,
+    out_h: usize,
+    out_w: usize,
+    mode: Mode,
+    align_corners: bool,
+) -> Result<Tensor> {
+    let (b, c, h, w) = x.dims4()?;
+    let dev = x.device();
+    let ww = Tensor::from_vec(tap_matrix(w, out_w, mode, align_corners), (out_w, w), dev)?;
+    let wh = Tensor::from_vec(tap_matrix(h, out_h, mode, align_corners), (out_h, h), dev)?;
+    let planes = x.to_dtype(DType::F32)?.reshape((b * c, h, w))?;
+    let mid = planes.broadcast_matmul(&ww.t()?)?;
+    wh.broadcast_left(b * c)?
+        .matmul(&mid)?
+        .reshape((b, c, out_h, out_w))?
+        .to_dtype(x.dtype())
+}
+
 /// Reflect-pads the last two dimensions of `[B, C, H, W]` by `pad` on every side
 /// (`F.pad(x, (pad,) * 4, mode="reflect")`; `pad` must be smaller than H and W).
 pub fn reflect_pad(x: &Tensor, pad: usize) -> Result<Tensor> {
@@ -194,6 +228,21 @@ pub fn reflect_pad(x: &Tensor, pad: usize) -> Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_device_path_matches_the_host_loop() {
+        let x = Tensor::randn(0f32, 1.0, (2, 3, 7, 11), &Device::Cpu).unwrap();
+        for mode in [Mode::Bilinear, Mode::Bicubic] {
+            for ac in [false, true] {
+                for (oh, ow) in [(5, 16), (14, 22), (1, 3)] {
+                    let a = resize(&x, oh, ow, mode, ac).unwrap();
+                    let b = resize_matmul(&x, oh, ow, mode, ac).unwrap();
+                    let d = crate::ops::max_abs_diff(&a, &b).unwrap();
+                    assert!(d < 1e-5, "{mode:?} ac={ac} {oh}x{ow}: {d}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn same_size_is_identity_and_weights_sum_to_one() {

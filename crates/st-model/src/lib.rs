@@ -20,6 +20,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod cotracker;
 pub mod depth;
+pub mod device;
 pub mod ensemble;
 pub mod error;
 pub mod hub;
@@ -37,6 +38,7 @@ pub mod vmath;
 pub use checkpoint::{Checkpoint, LoadOptions};
 pub use config::SpatialVlaConfig;
 pub use depth::ZoeDepthEstimator;
+pub use device::{DeviceChoice, Precision};
 pub use error::{ModelError, Result};
 pub use models::spatialvla::{ModelInputs, SpatialVla};
 

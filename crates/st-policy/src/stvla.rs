@@ -130,18 +130,19 @@ impl StVlaModel {
     /// Loads a checkpoint directory (HF layout with `processor_config.json` and
     /// `tokenizer.json`); depth comes with the observations.
     pub fn load(dir: &Path) -> Result<Self> {
-        Self::load_with_depth(dir, DepthSource::Observation)
+        Self::load_with_depth(dir, DepthSource::Observation, &LoadOptions::default())
     }
 
-    /// Loads a checkpoint directory with the depth taken from `depth`: the observation's, or
-    /// ZoeDepth's estimate from RGB (the checkpoint's `vision_zoe_model.*`, as SpatialVLA does).
-    pub fn load_with_depth(dir: &Path, depth: DepthSource) -> Result<Self> {
+    /// Loads a checkpoint directory onto `opts`' device and dtype, with the depth taken from
+    /// `depth`: the observation's, or ZoeDepth's estimate from RGB (the checkpoint's
+    /// `vision_zoe_model.*`, as SpatialVLA does).
+    pub fn load_with_depth(dir: &Path, depth: DepthSource, opts: &LoadOptions) -> Result<Self> {
         let setup = |e: st_model::ModelError| PolicyError::Setup(e.to_string());
         let ckpt = Checkpoint::open(dir).map_err(setup)?;
         let depth: Box<dyn DepthEstimator> = match depth {
             DepthSource::Observation => Box::new(ObservationDepth),
             DepthSource::Zoe => Box::new(ZoeDepthEstimator::new(
-                ckpt.load_zoedepth(&LoadOptions::default()).map_err(setup)?,
+                ckpt.load_zoedepth(opts).map_err(setup)?,
                 ckpt.config.vision_config.image_size,
             )),
         };
@@ -152,7 +153,7 @@ impl StVlaModel {
             ))
         })?;
         let tokenizer = ckpt.tokenizer().map_err(setup)?;
-        let model = ckpt.load_model(&LoadOptions::default()).map_err(setup)?;
+        let model = ckpt.load_model(opts).map_err(setup)?;
         let name = dir.file_name().map_or_else(
             || dir.display().to_string(),
             |n| n.to_string_lossy().into_owned(),

@@ -39,7 +39,9 @@ fn zoe_depth_policy_acts_without_observation_depth() {
         traces: TraceInput::C,
         ..StVlaConfig::default()
     };
-    let zoe = Arc::new(StVlaModel::load_with_depth(dir.path(), DepthSource::Zoe).unwrap());
+    let zoe = Arc::new(
+        StVlaModel::load_with_depth(dir.path(), DepthSource::Zoe, &Default::default()).unwrap(),
+    );
     assert_eq!(zoe.depth_name(), "zoedepth");
     let mut p = StVlaPolicy::new(zoe, cfg.clone()).unwrap();
     let meta = p.metadata();

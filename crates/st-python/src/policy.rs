@@ -115,7 +115,8 @@ impl Policy {
         }
         let dir = errors::checkpoint_dir(&dir, "Policy.load")?;
         let policy = py.detach(|| -> PyResult<StVlaPolicy> {
-            let model = StVlaModel::load_with_depth(&dir, depth).map_err(errors::policy)?;
+            let model = StVlaModel::load_with_depth(&dir, depth, &Default::default())
+                .map_err(errors::policy)?;
             StVlaPolicy::new(Arc::new(model), cfg).map_err(errors::policy)
         })?;
         Ok(Self {

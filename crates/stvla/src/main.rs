@@ -10,9 +10,19 @@ static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 
 use clap::{Parser, Subcommand};
 
+/// The version line, with the devices this binary runs models on.
+#[cfg(feature = "cuda")]
+const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), " (devices: cpu, cuda)");
+/// The version line, with the devices this binary runs models on.
+#[cfg(not(feature = "cuda"))]
+const VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (devices: cpu; built without --features cuda)"
+);
+
 /// Spatial Traces for VLA policies: tracking, traced depth, simulation, data, models, training.
 #[derive(Parser, Debug)]
-#[command(name = "stvla", version, about, long_about = None)]
+#[command(name = "stvla", version = VERSION, about, long_about = None)]
 struct Cli {
     /// More log output (`-v`: debug, `-vv`: trace); `RUST_LOG` overrides.
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]

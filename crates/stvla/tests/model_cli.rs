@@ -329,3 +329,74 @@ fn hub_ids_resolve_in_the_local_cache() {
     ]);
     assert!(!ok && err.contains("refs/v9"), "{err}");
 }
+
+/// `--device` and `--dtype` on `model act`: the CPU build names the fix for a GPU request, bf16
+/// is refused on the CPU, f16 runs the whole path (ZoeDepth, SigLIP, Ego3D, Gemma2) in half
+/// precision, and `--repeat` times the step.
+#[test]
+fn devices_and_precisions() {
+    let (ok, out, _) = stvla(&["--version"]);
+    assert!(ok && out.contains("devices: cpu"), "{out}");
+    let tmp = tempfile::tempdir().unwrap();
+    let ck = tmp.path().join("ck");
+    let (ok, _, err) = stvla(&["model", "init", "--preset", "tiny-zoe", "--out", p(&ck)]);
+    assert!(ok, "{err}");
+    let (ok, out, err) = stvla(&["model", "info", p(&ck)]);
+    assert!(ok && out.contains("runs on: cpu"), "{out}{err}");
+    let mut rgb = st_core::Rgb8Image::new(64, 48);
+    for (i, px) in rgb.data.chunks_mut(3).enumerate() {
+        px.copy_from_slice(&[(i * 7 % 251) as u8, (i * 13 % 241) as u8, (i % 199) as u8]);
+    }
+    let ip = tmp.path().join("rgb.png");
+    st_core::io::save_rgb_png(&ip, &rgb).unwrap();
+    // No --depth: the checkpoint's ZoeDepth estimates it.
+    let act = |extra: &[&str]| {
+        let base = [
+            "model",
+            "act",
+            p(&ck),
+            "--image",
+            p(&ip),
+            "--instruction",
+            "x",
+        ];
+        let args = [&base[..], &["--text-ids", "17,42,108", "--json"], extra].concat();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_stvla"))
+            .args(&args)
+            .env("RUST_BACKTRACE", "0")
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    if !cfg!(feature = "cuda") {
+        let (code, _, err) = act(&["--device", "cuda:1"]);
+        assert_eq!(code, Some(1), "{err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(
+            err.contains("--device cuda:1") && err.contains("--features cuda"),
+            "{err}"
+        );
+    }
+    let (code, _, err) = act(&["--device", "gpu"]);
+    assert!(code != Some(0) && err.contains("cuda:N"), "{err}");
+    let (code, _, err) = act(&["--dtype", "bf16"]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("--dtype bf16") && err.contains("f16"), "{err}");
+    let (code, f32_out, err) = act(&["--device", "cpu"]);
+    assert_eq!(code, Some(0), "{err}");
+    let (code, f16_out, err) = act(&["--dtype", "f16", "--repeat", "2"]);
+    assert_eq!(code, Some(0), "{err}");
+    let (a, b): (serde_json::Value, serde_json::Value) = (
+        serde_json::from_str(&f32_out).unwrap(),
+        serde_json::from_str(&f16_out).unwrap(),
+    );
+    assert!(a["timing"].is_null(), "{a}");
+    assert_eq!(b["timing"]["steps"], 2, "{b}");
+    assert!(b["timing"]["median_ms"].as_f64().unwrap() > 0.0, "{b}");
+    assert_eq!(a["token_ids"].as_array().unwrap().len(), 12);
+    assert_eq!(a["token_ids"], b["token_ids"], "f16 against f32");
+}

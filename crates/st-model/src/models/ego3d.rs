@@ -33,8 +33,11 @@ pub fn backproject_patch(depth: &Tensor, k: &Tensor, patch: usize, reso: usize) 
         candle_core::bail!("depth: [{h}, {w}] is not a multiple of the sub-patch grid {sh}x{sw}");
     }
     let (bh, bw) = (h / sh, w / sw);
-    let d = depth.to_dtype(DType::F32)?.to_vec3::<f32>()?;
     let kk = k.to_dtype(DType::F32)?.to_vec3::<f32>()?;
+    if !depth.device().is_cpu() {
+        return backproject_tensor(depth, &kk, (hp, wp), reso, (bh, bw));
+    }
+    let d = depth.to_dtype(DType::F32)?.to_vec3::<f32>()?;
     let per_patch = 3 * reso * reso;
     let mut out = vec![0f32; b * hp * wp * per_patch];
     for (bi, (img, kmat)) in d.iter().zip(kk.iter()).enumerate() {
@@ -69,6 +72,49 @@ pub fn backproject_patch(depth: &Tensor, k: &Tensor, patch: usize, reso: usize) 
         }
     }
     Tensor::from_vec(out, (b, hp * wp, per_patch), depth.device())
+}
+
+/// [`backproject_patch`] in tensor ops on the depth's device: block means by average pooling,
+/// the sub-patch centres through `K^-1` (inverted on the host from `kk`), regrouped per patch.
+fn backproject_tensor(
+    depth: &Tensor,
+    kk: &[Vec<Vec<f32>>],
+    (hp, wp): (usize, usize),
+    reso: usize,
+    (bh, bw): (usize, usize),
+) -> Result<Tensor> {
+    let dev = depth.device();
+    let b = kk.len();
+    let (sh, sw) = (hp * reso, wp * reso);
+    let z = depth
+        .to_dtype(DType::F32)?
+        .unsqueeze(1)?
+        .avg_pool2d((bh, bw))?
+        .reshape((b, sh * sw, 1))?;
+    #[allow(clippy::cast_precision_loss)]
+    let pix: Vec<f32> = (0..sh * sw)
+        .flat_map(|i| {
+            let (sy, sx) = (i / sw, i % sw);
+            [
+                (sx as f32 + 0.5) * bw as f32,
+                (sy as f32 + 0.5) * bh as f32,
+                1.0,
+            ]
+        })
+        .collect();
+    let pix = Tensor::from_vec(pix, (sh * sw, 3), dev)?;
+    let inv_t: Vec<f32> = kk
+        .iter()
+        .flat_map(|m| {
+            let inv = invert3(m);
+            (0..9).map(move |i| inv[i % 3][i / 3])
+        })
+        .collect();
+    let inv_t = Tensor::from_vec(inv_t, (b, 3, 3), dev)?;
+    let xyz = pix.broadcast_left(b)?.matmul(&inv_t)?.broadcast_mul(&z)?;
+    xyz.reshape((b, hp, reso, wp, reso, 3))?
+        .permute((0, 1, 3, 2, 4, 5))?
+        .reshape((b, hp * wp, 3 * reso * reso))
 }
 
 fn invert3(m: &[Vec<f32>]) -> [[f32; 3]; 3] {
@@ -166,5 +212,33 @@ impl Ego3dPositionEmbedding {
         let enc = self.frequency_encoding(xyz)?;
         let h = self.norm1.forward(&self.lin0.forward(&enc)?)?.relu()?;
         self.lin3.forward(&h)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    #[test]
+    fn the_device_path_matches_the_host_loop() {
+        let d = Device::Cpu;
+        let depth = (Tensor::rand(0.2f32, 3.0, (2, 32, 48), &d).unwrap())
+            .contiguous()
+            .unwrap();
+        let k = Tensor::new(
+            &[
+                [[30.0f32, 0.5, 21.0], [0.0, 31.0, 14.0], [0.0, 0.0, 1.0]],
+                [[25.0, 0.0, 20.0], [0.0, 24.0, 13.0], [0.0, 0.0, 1.0]],
+            ],
+            &d,
+        )
+        .unwrap();
+        let host = backproject_patch(&depth, &k, 8, 2).unwrap();
+        let kk = k.to_vec3::<f32>().unwrap();
+        let dev = backproject_tensor(&depth, &kk, (4, 6), 2, (4, 4)).unwrap();
+        assert_eq!(host.dims(), dev.dims());
+        let diff = crate::ops::max_abs_diff(&host, &dev).unwrap();
+        assert!(diff < 1e-5, "{diff}");
     }
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use st_core::{DepthMap, Rgb8Image};
-use st_model::{LoadOptions, ZoeDepthEstimator};
+use st_model::ZoeDepthEstimator;
 
 /// Arguments of `stvla depth`.
 #[derive(clap::Args, Debug)]
@@ -27,6 +27,8 @@ pub struct Args {
     /// SpatialVLA checkpoint's image size, else 224).
     #[arg(long)]
     size: Option<usize>,
+    #[command(flatten)]
+    compute: super::compute::ComputeArgs,
 }
 
 fn preview_path(out: &Path) -> PathBuf {
@@ -106,7 +108,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         Some(s) => s,
         None => ZoeDepthEstimator::checkpoint_size(&a.checkpoint)?,
     };
-    let est = ZoeDepthEstimator::load(&a.checkpoint, size, &LoadOptions::default())
+    let est = ZoeDepthEstimator::load(&a.checkpoint, size, &a.compute.load_options()?)
         .with_context(|| format!("loading ZoeDepth from {}", a.checkpoint.display()))?;
     let depth = est.estimate_rgb(&rgb)?;
     st_core::io::save_depth_mm(&a.out, &depth)?;

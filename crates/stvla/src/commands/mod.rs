@@ -1,5 +1,6 @@
 //! One module a subcommand: each parses its arguments into a plain struct, builds the objects and runs.
 
+pub mod compute;
 pub mod dagger;
 pub mod data;
 pub mod demo;

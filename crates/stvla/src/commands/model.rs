@@ -7,6 +7,8 @@ use anyhow::{bail, Context};
 use st_model::candle_core::{DType, Device};
 use st_model::checkpoint::{read_tensors, write_tensors};
 use st_model::config::ModelKind;
+
+use super::compute::ComputeArgs;
 use st_model::prompt::InputMode;
 use st_model::{Checkpoint, LoadOptions, SpatialVlaConfig};
 
@@ -59,9 +61,8 @@ enum Command {
         /// ZoeDepth predicted_depth [B,H',W'] (and domain_logits [B,2]).
         #[arg(long)]
         out: PathBuf,
-        /// Weight dtype: f32, bf16 or f16.
-        #[arg(long, default_value = "f32")]
-        dtype: String,
+        #[command(flatten)]
+        compute: ComputeArgs,
     },
     /// Predict and print the 4x7 action chunk for one observation.
     Act {
@@ -70,9 +71,10 @@ enum Command {
         /// RGB image (PNG/JPEG).
         #[arg(long)]
         image: PathBuf,
-        /// Depth PNG, 16-bit millimetres (raw or traced).
+        /// Depth PNG, 16-bit millimetres (raw or traced); without it the depth is the
+        /// checkpoint's ZoeDepth estimate from the image (SpatialVLA's path, then timed too).
         #[arg(long)]
-        depth: PathBuf,
+        depth: Option<PathBuf>,
         /// The instruction.
         #[arg(long)]
         instruction: String,
@@ -98,6 +100,12 @@ enum Command {
         /// Print JSON.
         #[arg(long)]
         json: bool,
+        /// Time N more steps after the first (warm-up) one and print the median and p90
+        /// latency (and the GPU memory in use, on a GPU).
+        #[arg(long, default_value_t = 0)]
+        repeat: usize,
+        #[command(flatten)]
+        compute: ComputeArgs,
     },
     /// Convert an upstream CoTracker3 checkpoint (`scaled_offline.pth`) to safetensors for
     /// `--tracker cotracker3`, checking every tensor against the offline model's layout (read
@@ -160,8 +168,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             dir,
             inputs,
             out,
-            dtype,
-        } => forward(&dir, &inputs, &out, &dtype),
+            compute,
+        } => forward(&dir, &inputs, &out, &compute.load_options()?),
         Command::Act {
             dir,
             image,
@@ -174,7 +182,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             text_ids,
             max_prompt_tokens,
             json,
+            repeat,
+            compute,
         } => {
+            let opts = compute.load_options()?;
             let ckpt = Checkpoint::open(&dir)?;
             let Some(processor) = ckpt.processor.clone() else {
                 bail!(
@@ -195,9 +206,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     max_prompt_tokens,
                 )?,
             };
-            let model = ckpt.load_model(&LoadOptions::default())?;
+            let model = ckpt.load_model(&opts)?;
             let rgb = st_core::io::load_rgb(&image)?;
-            let d = st_core::io::load_depth_mm(&depth)?;
+            let (zoe, d) = match &depth {
+                Some(p) => (None, st_core::io::load_depth_mm(p)?),
+                None => {
+                    let z = st_model::ZoeDepthEstimator::new(
+                        ckpt.load_zoedepth(&opts)?,
+                        ckpt.config.vision_config.image_size,
+                    );
+                    let d = z.estimate_rgb(&rgb)?;
+                    (Some(z), d)
+                }
+            };
             let traced = match &traced_image {
                 Some(p) => Some(st_core::io::load_rgb(p)?),
                 None => None,
@@ -217,9 +238,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 cancel: None,
             };
             let out = st_model::act::act(&model, &processor, &req)?;
+            let timing = time_steps(repeat, &opts.device, || {
+                if let Some(z) = &zoe {
+                    z.estimate_rgb(&rgb)?;
+                }
+                st_model::act::act(&model, &processor, &req).map(drop)
+            })?;
             if json {
                 let v = serde_json::json!({"token_ids": out.token_ids, "normalized": out.normalized,
-                    "actions": out.actions, "clipped_ids": out.clipped});
+                    "actions": out.actions, "clipped_ids": out.clipped, "timing": timing});
                 println!("{}", serde_json::to_string_pretty(&v)?);
             } else {
                 println!("tokens: {:?}", out.token_ids);
@@ -236,10 +263,77 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     let cells: Vec<String> = a.iter().map(|v| format!("{v:9.5}")).collect();
                     println!("{i:4} {}", cells.join(" "));
                 }
+                if let Some(t) = &timing {
+                    println!("{t}");
+                }
             }
             Ok(())
         }
     }
+}
+
+/// Latency of repeated steps (`model act --repeat`).
+#[derive(Debug, serde::Serialize)]
+struct Timing {
+    /// Timed steps.
+    steps: usize,
+    /// Median milliseconds per step.
+    median_ms: f64,
+    /// 90th percentile.
+    p90_ms: f64,
+    /// GPU memory in use (total minus free) after the steps, bytes; `None` on the CPU.
+    gpu_memory_used: Option<usize>,
+}
+
+impl std::fmt::Display for Timing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "latency over {} steps: median {:.2} ms, p90 {:.2} ms",
+            self.steps, self.median_ms, self.p90_ms
+        )?;
+        if let Some(b) = self.gpu_memory_used {
+            #[allow(clippy::cast_precision_loss)]
+            let gib = b as f64 / f64::from(1u32 << 30);
+            write!(f, ", GPU memory in use {gib:.2} GiB")?;
+        }
+        Ok(())
+    }
+}
+
+/// Times `n` calls of `step` (wall clock; each step ends with its tokens on the host, so GPU
+/// work is complete); `None` when `n` is 0.
+fn time_steps(
+    n: usize,
+    device: &Device,
+    mut step: impl FnMut() -> st_model::Result<()>,
+) -> anyhow::Result<Option<Timing>> {
+    if n == 0 {
+        return Ok(None);
+    }
+    let mut ms = Vec::with_capacity(n);
+    for _ in 0..n {
+        let t0 = std::time::Instant::now();
+        step()?;
+        ms.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    ms.sort_by(f64::total_cmp);
+    let at = |q: f64| {
+        #[allow(
+            clippy::cast_possible_truncation,
+            clippy::cast_sign_loss,
+            clippy::cast_precision_loss
+        )]
+        let i = ((q * (n - 1) as f64).round() as usize).min(n - 1);
+        ms[i]
+    };
+    let gpu_memory_used = st_model::device::memory_info(device)?.map(|(free, total)| total - free);
+    Ok(Some(Timing {
+        steps: n,
+        median_ms: at(0.5),
+        p90_ms: at(0.9),
+        gpu_memory_used,
+    }))
 }
 
 fn info(dir: &std::path::Path, json: bool) -> anyhow::Result<()> {
@@ -267,7 +361,8 @@ fn info(dir: &std::path::Path, json: bool) -> anyhow::Result<()> {
         let v = serde_json::json!({"dir": dir, "model_type": cfg.model_type, "config": cfg,
             "parameters": s.by_prefix, "total_parameters": total, "dtypes": s.by_dtype,
             "tensors": s.tensors, "weights_present": weights,
-            "processor_config": ckpt.processor.is_some(), "tokenizer": ckpt.tokenizer_path.is_some()});
+            "processor_config": ckpt.processor.is_some(), "tokenizer": ckpt.tokenizer_path.is_some(),
+            "devices": st_model::device::supported_devices()});
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
@@ -313,6 +408,10 @@ fn info(dir: &std::path::Path, json: bool) -> anyhow::Result<()> {
         cfg.action_token_begin_idx as usize + cfg.spatial_token_num,
         cfg.use_spatial_token
     );
+    println!(
+        "runs on: {} (this binary)",
+        st_model::device::supported_devices()
+    );
     println!("files: {}", ckpt.store.files.len());
     println!("tensors: {} ({:?})", s.tensors, s.by_dtype);
     println!("parameters: {total}");
@@ -343,26 +442,16 @@ fn forward(
     dir: &std::path::Path,
     inputs: &std::path::Path,
     out: &std::path::Path,
-    dtype: &str,
+    opts: &LoadOptions,
 ) -> anyhow::Result<()> {
-    let dtype = match dtype {
-        "f32" => DType::F32,
-        "bf16" => DType::BF16,
-        "f16" => DType::F16,
-        other => bail!("--dtype `{other}`: expected f32, bf16 or f16"),
-    };
     if is_zoedepth(dir)? {
-        return zoedepth_forward(dir, inputs, out, dtype);
+        return zoedepth_forward(dir, inputs, out, opts);
     }
     let ckpt = Checkpoint::open(dir)?;
-    let dev = Device::Cpu;
-    let tensors = read_tensors(inputs, &dev)?;
+    let tensors = read_tensors(inputs, &opts.device)?;
     let mi = st_model::inputs::inputs_from_tensors(&tensors, &ckpt.config)
         .with_context(|| format!("inputs {}", inputs.display()))?;
-    let model = ckpt.load_model(&LoadOptions {
-        dtype,
-        ..LoadOptions::default()
-    })?;
+    let model = ckpt.load_model(opts)?;
     let f = model.forward(&mi)?;
     let mut o = BTreeMap::new();
     o.insert("logits".to_string(), f.logits.to_dtype(DType::F32)?);
@@ -405,24 +494,17 @@ fn zoedepth_forward(
     dir: &std::path::Path,
     inputs: &std::path::Path,
     out: &std::path::Path,
-    dtype: DType,
+    opts: &LoadOptions,
 ) -> anyhow::Result<()> {
-    let dev = Device::Cpu;
-    let tensors = read_tensors(inputs, &dev)?;
+    let tensors = read_tensors(inputs, &opts.device)?;
     let px = tensors.get("pixel_values").with_context(|| {
         format!(
             "inputs {}: no `pixel_values` [B,3,H,W] (normalised as HF receives them)",
             inputs.display()
         )
     })?;
-    let model = st_model::models::zoedepth::ZoeDepth::load(
-        dir,
-        &LoadOptions {
-            dtype,
-            ..LoadOptions::default()
-        },
-    )?;
-    let f = model.forward(&px.to_dtype(dtype)?)?;
+    let model = st_model::models::zoedepth::ZoeDepth::load(dir, opts)?;
+    let f = model.forward(&px.to_dtype(opts.dtype)?)?;
     let mut o = BTreeMap::new();
     o.insert(
         "predicted_depth".to_string(),

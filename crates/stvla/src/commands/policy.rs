@@ -51,6 +51,9 @@ pub struct StVlaArgs {
     /// Refuse (with an error reply) prompts of more tokens than this.
     #[arg(long, default_value_t = st_model::prompt::DEFAULT_MAX_TEXT_TOKENS)]
     pub max_prompt_tokens: usize,
+    /// Where and in what precision the checkpoint runs.
+    #[command(flatten)]
+    pub compute: super::compute::ComputeArgs,
 }
 
 impl Default for StVlaArgs {
@@ -67,6 +70,7 @@ impl Default for StVlaArgs {
             tracker: super::tracker::TrackerArgs::default(),
             quantize: None,
             max_prompt_tokens: st_model::prompt::DEFAULT_MAX_TEXT_TOKENS,
+            compute: super::compute::ComputeArgs::default(),
         }
     }
 }
@@ -201,7 +205,7 @@ impl PolicySource {
             }
             Self::Checkpoint(dir) => {
                 let model = Arc::new(
-                    StVlaModel::load_with_depth(dir, st.depth)
+                    StVlaModel::load_with_depth(dir, st.depth, &st.compute.load_options()?)
                         .with_context(|| format!("loading checkpoint {}", dir.display()))?,
                 );
                 let cfg = st.config()?;

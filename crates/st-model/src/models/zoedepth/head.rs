@@ -62,6 +62,9 @@ fn host(t: &Tensor) -> Result<Vec<f32>> {
 /// `c + agg_i inv(a_i - c)` with `inv(dx) = dx / (1 + 300 dx^2)`, for attractors `a`
 /// `[B, nA, H, W]` and centres `c` `[B, K, H, W]`, accumulated over `i` in HF's order.
 fn attract(a: &Tensor, c: &Tensor, mean: bool) -> Result<Tensor> {
+    if !c.device().is_cpu() {
+        return attract_tensor(a, c, mean);
+    }
     let (b, na, h, w) = a.dims4()?;
     let (_, k, _, _) = c.dims4()?;
     let (av, cv) = (host(a)?, host(c)?);
@@ -93,11 +96,32 @@ fn attract(a: &Tensor, c: &Tensor, mean: bool) -> Result<Tensor> {
         .to_device(c.device())
 }
 
+/// [`attract`] in tensor ops on the inputs' device (f32), `[B, K, nA, H, W]` in between.
+fn attract_tensor(a: &Tensor, c: &Tensor, mean: bool) -> Result<Tensor> {
+    let na = a.dim(1)?;
+    let (a32, c32) = (a.to_dtype(DType::F32)?, c.to_dtype(DType::F32)?);
+    let dx = a32.unsqueeze(1)?.broadcast_sub(&c32.unsqueeze(2)?)?;
+    let inv = (&dx / ((dx.sqr()? * 300.0)? + 1.0)?)?;
+    let mut delta = inv.sum(2)?;
+    if mean {
+        #[allow(clippy::cast_precision_loss)]
+        let n = na as f64;
+        delta = (delta / n)?;
+    }
+    (c32 + delta)?.to_dtype(c.dtype())
+}
+
 /// `ZoeDepthConditionalLogBinomialSoftmax`.
 #[derive(Debug, Clone)]
 struct ConditionalLogBinomial {
     conv_a: Conv2d,
     conv_b: Conv2d,
+    dist: LogBinomial,
+}
+
+/// The log-binomial distribution over K bins with a temperature.
+#[derive(Debug, Clone)]
+struct LogBinomial {
     /// `log_binom(K-1, k)`.
     lb: Vec<f32>,
     /// `k`.
@@ -106,6 +130,22 @@ struct ConditionalLogBinomial {
     rest: Vec<f32>,
     min_temp: f64,
     max_temp: f64,
+}
+
+impl LogBinomial {
+    fn new(n_classes: usize, min_temp: f64, max_temp: f64) -> Self {
+        #[allow(clippy::cast_precision_loss)]
+        let km1 = (n_classes - 1) as f32;
+        #[allow(clippy::cast_precision_loss)]
+        let ks: Vec<f32> = (0..n_classes).map(|k| k as f32).collect();
+        Self {
+            lb: ks.iter().map(|&k| log_binom(km1, k)).collect(),
+            rest: ks.iter().map(|&k| km1 - k).collect(),
+            ks,
+            min_temp,
+            max_temp,
+        }
+    }
 }
 
 /// `log(nCk)` by Stirling as HF computes it (`eps = 1e-7`), in f32.
@@ -126,20 +166,10 @@ impl ConditionalLogBinomial {
     ) -> Result<Self> {
         let bottleneck = (cin + cond) / bottleneck_factor;
         let mlp = vb.pp("mlp");
-        #[allow(clippy::cast_precision_loss)]
-        let km1 = (n_classes - 1) as f32;
-        #[allow(clippy::cast_precision_loss)]
-        let ks: Vec<f32> = (0..n_classes).map(|k| k as f32).collect();
-        let lb: Vec<f32> = ks.iter().map(|&k| log_binom(km1, k)).collect();
-        let rest: Vec<f32> = ks.iter().map(|&k| km1 - k).collect();
         Ok(Self {
             conv_a: Conv2d::pointwise(cin + cond, bottleneck, mlp.pp(0))?,
             conv_b: Conv2d::pointwise(bottleneck, 4, mlp.pp(2))?,
-            lb,
-            ks,
-            rest,
-            min_temp: cfg.min_temp,
-            max_temp: cfg.max_temp,
+            dist: LogBinomial::new(n_classes, cfg.min_temp, cfg.max_temp),
         })
     }
 
@@ -152,9 +182,22 @@ impl ConditionalLogBinomial {
                 .conv_b
                 .forward(&crate::vmath::gelu_erf(&self.conv_a.forward(&x)?)?)?,
         )?;
+        if pt.device().is_cpu() {
+            self.dist.expectation_host(&pt, centres)
+        } else {
+            self.dist.expectation(&pt, centres)
+        }
+    }
+}
+
+impl LogBinomial {
+    /// The expectation of `centres` `[B, K, H, W]` under the distribution whose parameters are
+    /// the softplus outputs `pt` `[B, 4, H, W]`, fused per pixel on the host (HF's order of
+    /// operations).
+    fn expectation_host(&self, pt: &Tensor, centres: &Tensor) -> Result<Tensor> {
         let (b, _, h, w) = pt.dims4()?;
         let k = self.lb.len();
-        let (ptv, cv) = (host(&pt)?, host(centres)?);
+        let (ptv, cv) = (host(pt)?, host(centres)?);
         let hw = h * w;
         let eps = 1e-4f32;
         #[allow(clippy::cast_possible_truncation)]
@@ -192,6 +235,29 @@ impl ConditionalLogBinomial {
         Tensor::from_vec(out, (b, 1, h, w), &candle_core::Device::Cpu)?
             .to_dtype(centres.dtype())?
             .to_device(centres.device())
+    }
+
+    /// [`Self::expectation_host`] in tensor ops on the inputs' device (f32).
+    fn expectation(&self, pt: &Tensor, centres: &Tensor) -> Result<Tensor> {
+        let eps = 1e-4;
+        let dev = pt.device();
+        let pt = (pt.to_dtype(DType::F32)? + eps)?;
+        let ch = |i: usize| pt.narrow(1, i, 1);
+        let (p0, p1, t0, t1) = (ch(0)?, ch(1)?, ch(2)?, ch(3)?);
+        let p = (&p0 / (&p0 + &p1)?)?;
+        let t = (((&t0 / (&t0 + &t1)?)? * (self.max_temp - self.min_temp))? + self.min_temp)?;
+        let lq = p.affine(-1.0, 1.0)?.clamp(eps, 1.0)?.log()?;
+        let lp = p.clamp(eps, 1.0)?.log()?;
+        let k = self.lb.len();
+        let col = |v: &[f32]| Tensor::from_slice(v, (1, k, 1, 1), dev);
+        let y = col(&self.lb)?
+            .broadcast_add(&col(&self.ks)?.broadcast_mul(&lp)?)?
+            .broadcast_add(&col(&self.rest)?.broadcast_mul(&lq)?)?
+            .broadcast_div(&t)?;
+        let prob = candle_nn::ops::softmax(&y, 1)?;
+        (prob * centres.to_dtype(DType::F32)?)?
+            .sum_keepdim(1)?
+            .to_dtype(centres.dtype())
     }
 }
 
@@ -475,6 +541,33 @@ impl MetricHead {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn rand(shape: (usize, usize, usize, usize), lo: f32) -> Tensor {
+        let d = candle_core::Device::Cpu;
+        (Tensor::rand(0f32, 1.0, shape, &d).unwrap() * 3.0)
+            .unwrap()
+            .affine(1.0, f64::from(lo))
+            .unwrap()
+    }
+
+    #[test]
+    fn the_device_paths_match_the_host_loops() {
+        let (a, c) = (rand((2, 3, 4, 5), 0.0), rand((2, 6, 4, 5), 0.0));
+        for mean in [true, false] {
+            let d = crate::ops::max_abs_diff(
+                &attract(&a, &c, mean).unwrap(),
+                &attract_tensor(&a, &c, mean).unwrap(),
+            )
+            .unwrap();
+            assert!(d < 1e-5, "attract mean={mean}: {d}");
+        }
+        let dist = LogBinomial::new(6, 0.0212, 50.0);
+        let pt = rand((2, 4, 4, 5), 0.01);
+        let host = dist.expectation_host(&pt, &c).unwrap();
+        let dev = dist.expectation(&pt, &c).unwrap();
+        let d = crate::ops::max_abs_diff(&host, &dev).unwrap();
+        assert!(d < 1e-4, "expected depth: {d}");
+    }
 
     #[test]
     fn log_binom_is_stirling_with_eps() {

@@ -15,7 +15,7 @@ pub mod neck;
 
 use std::path::Path;
 
-use candle_core::{DType, Result, Tensor};
+use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::VarBuilder;
 
 pub use config::{BeitConfig, BinConfiguration, ZoeDepthConfig};
@@ -41,6 +41,8 @@ pub struct ZoeDepth {
     relative_head: neck::RelativeHead,
     metric_head: head::MetricHead,
     cfg: ZoeDepthConfig,
+    device: Device,
+    dtype: DType,
 }
 
 /// The side SpatialVLA feeds ZoeDepth.
@@ -60,6 +62,8 @@ impl ZoeDepth {
             relative_head: neck::RelativeHead::new(cfg, vb.pp("relative_head"))?,
             metric_head: head::MetricHead::new(cfg, vb.pp("metric_head"))?,
             cfg: cfg.clone(),
+            device: vb.device().clone(),
+            dtype: vb.dtype(),
         })
     }
 
@@ -91,6 +95,12 @@ impl ZoeDepth {
     #[must_use]
     pub fn config(&self) -> &ZoeDepthConfig {
         &self.cfg
+    }
+
+    /// The device of the weights.
+    #[must_use]
+    pub fn device(&self) -> &Device {
+        &self.device
     }
 
     /// The backbone (for benchmarks of single layers).
@@ -133,15 +143,19 @@ impl ZoeDepth {
 
     /// SpatialVLA's depth path: pixels in [0, 1] `[B, 3, S, S]` -> reflect pad 31 ->
     /// bicubic (align corners) to 384 -> `(x - 0.5) / 0.5` -> model -> bicubic (align corners)
-    /// to S + 62 -> crop 31 -> metres `[B, S, S]`.
+    /// to S + 62 -> crop 31 -> metres `[B, S, S]` (resizes in f32, the model in its dtype).
     pub fn spatialvla_depth(&self, pixels01: &Tensor) -> Result<Tensor> {
         let (_, _, h, w) = pixels01.dims4()?;
         let p = SPATIALVLA_ZOE_PAD;
         let x = interp::reflect_pad(&pixels01.to_dtype(DType::F32)?, p)?;
         let s = SPATIALVLA_ZOE_SIZE;
         let x = interp::resize(&x, s, s, Mode::Bicubic, true)?;
-        let x = ((x - 0.5)? / 0.5)?;
-        let d = self.forward(&x)?.predicted_depth.unsqueeze(1)?;
+        let x = ((x - 0.5)? / 0.5)?.to_dtype(self.dtype)?;
+        let d = self
+            .forward(&x)?
+            .predicted_depth
+            .unsqueeze(1)?
+            .to_dtype(DType::F32)?;
         let d = interp::resize(&d, h + 2 * p, w + 2 * p, Mode::Bicubic, true)?;
         d.narrow(2, p, h)?.narrow(3, p, w)?.squeeze(1)
     }
