@@ -96,7 +96,7 @@ fn time(dir: &Path, mode: &str, steps: usize) {
             Some(st_model::lora::LoraConfig::spatialvla(32, 32.0)),
         ),
     };
-    let tm = TrainModel::from_checkpoint(&ckpt, mode, lora).unwrap();
+    let tm = TrainModel::from_checkpoint(&ckpt, mode, lora, &candle_core::Device::Cpu).unwrap();
     let b = read_tensors(&dir.join("batch.safetensors"), &Device::Cpu).unwrap();
     let ids = b["input_ids"].to_dtype(DType::U32).unwrap();
     let plen = b["prompt_len"].to_vec1::<i64>().unwrap()[0] as usize;

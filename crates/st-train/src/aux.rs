@@ -26,23 +26,22 @@ pub struct AuxHead {
 }
 
 impl AuxHead {
-    /// A fresh head for a model of width `hidden`: weights uniform in +-1/sqrt(hidden) drawn
-    /// from `seed`, zero bias.
-    pub fn new(hidden: usize, seed: u64) -> Result<Self> {
+    /// A fresh head on `dev` for a model of width `hidden`: weights uniform in +-1/sqrt(hidden)
+    /// drawn from `seed`, zero bias.
+    pub fn new(hidden: usize, seed: u64, dev: &Device) -> Result<Self> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x4155_5848_4541_4400);
         let bound = 1.0 / (hidden.max(1) as f32).sqrt();
         let w: Vec<f32> = (0..AUX_DIM * hidden)
             .map(|_| rng.random_range(-bound..bound))
             .collect();
-        let dev = Device::Cpu;
         let mut vars = BTreeMap::new();
         vars.insert(
             WEIGHT.to_string(),
-            Var::from_tensor(&Tensor::from_vec(w, (AUX_DIM, hidden), &dev)?)?,
+            Var::from_tensor(&Tensor::from_vec(w, (AUX_DIM, hidden), dev)?)?,
         );
         vars.insert(
             BIAS.to_string(),
-            Var::from_tensor(&Tensor::zeros(AUX_DIM, DType::F32, &dev)?)?,
+            Var::from_tensor(&Tensor::zeros(AUX_DIM, DType::F32, dev)?)?,
         );
         Ok(Self { vars })
     }
@@ -106,7 +105,7 @@ impl AuxHead {
                     ),
                 });
             }
-            v.set(&t.to_dtype(DType::F32)?)?;
+            v.set(&t.to_dtype(DType::F32)?.to_device(v.device())?)?;
         }
         Ok(())
     }
@@ -118,8 +117,8 @@ mod tests {
 
     #[test]
     fn seeded_loss_is_zero_only_at_the_target_and_round_trips() {
-        let a = AuxHead::new(4, 7).unwrap();
-        let b = AuxHead::new(4, 7).unwrap();
+        let a = AuxHead::new(4, 7, &Device::Cpu).unwrap();
+        let b = AuxHead::new(4, 7, &Device::Cpu).unwrap();
         let wa = a.vars[WEIGHT].as_tensor().flatten_all().unwrap();
         let wb = b.vars[WEIGHT].as_tensor().flatten_all().unwrap();
         assert_eq!(wa.to_vec1::<f32>().unwrap(), wb.to_vec1::<f32>().unwrap());
@@ -138,10 +137,13 @@ mod tests {
         assert!(a.loss(&h, &t[..1]).is_err());
         let dir = tempfile::tempdir().unwrap();
         a.save(dir.path()).unwrap();
-        let c = AuxHead::new(4, 8).unwrap();
+        let c = AuxHead::new(4, 8, &Device::Cpu).unwrap();
         c.load(dir.path()).unwrap();
         let wc = c.vars[WEIGHT].as_tensor().flatten_all().unwrap();
         assert_eq!(wa.to_vec1::<f32>().unwrap(), wc.to_vec1::<f32>().unwrap());
-        assert!(AuxHead::new(5, 0).unwrap().load(dir.path()).is_err());
+        assert!(AuxHead::new(5, 0, &Device::Cpu)
+            .unwrap()
+            .load(dir.path())
+            .is_err());
     }
 }

@@ -226,6 +226,10 @@ pub struct TrainConfig {
     /// positions (`st_data::privileged`). Not part of the exported model.
     #[serde(default)]
     pub aux_weight: f64,
+    /// Where the model trains (`cpu`, `cuda[:N]`, `auto`); the weights and the optimizer state
+    /// stay in f32 there.
+    #[serde(default)]
+    pub device: st_model::DeviceChoice,
 }
 
 /// CoTracker3 as the trace model of a run.
@@ -274,6 +278,7 @@ impl Default for TrainConfig {
             base_stats: false,
             targets: TargetKind::StateDeltas,
             aux_weight: 0.0,
+            device: st_model::DeviceChoice::Cpu,
         }
     }
 }

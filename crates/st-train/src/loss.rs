@@ -62,6 +62,13 @@ impl SlotTables {
         })
     }
 
+    /// The tables on `dev` (the model's device).
+    pub fn to_device(mut self, dev: &Device) -> Result<Self> {
+        self.trans = self.trans.to_device(dev)?;
+        self.rot = self.rot.to_device(dev)?;
+        Ok(self)
+    }
+
     /// The action tokenizer of these grids.
     #[must_use]
     pub fn tokenizer(&self) -> &ActionTokenizer {
@@ -114,12 +121,12 @@ pub fn batch_forward(
         )));
     }
     let b = exs.len();
-    let dev = first.pixel_values.device();
+    let dev = model.device();
     let ids: Vec<u32> = exs
         .iter()
         .flat_map(|e| e.input_ids.iter().copied())
         .collect();
-    let ids = Tensor::from_vec(ids, (b, t), dev)?;
+    let ids = Tensor::from_vec(ids, (b, t), &dev)?;
     let cat = |f: &dyn Fn(&Example) -> &Tensor| -> Result<Tensor> {
         if b == 1 {
             return Ok(f(first).clone());
@@ -127,6 +134,8 @@ pub fn batch_forward(
         let v: Vec<&Tensor> = exs.iter().map(|e| f(e)).collect();
         Ok(Tensor::cat(&v, 0)?)
     };
+    // Examples live on the host; the batch goes to the model's device.
+    let cat = |f: &dyn Fn(&Example) -> &Tensor| -> Result<Tensor> { Ok(cat(f)?.to_device(&dev)?) };
     let pixels = cat(&|e| &e.pixel_values)?;
     let pixels = if pixels.dtype() == DType::U8 {
         pixels.to_dtype(DType::F32)?.affine(1.0 / 255.0, 0.0)?

@@ -28,15 +28,18 @@ pub struct TrainModel {
 }
 
 impl TrainModel {
-    /// Builds from the checkpoint `ckpt`: full mode turns every stored tensor the model reads
-    /// into a variable; LoRA mode loads the base as constants and attaches fresh adapters.
+    /// Builds from the checkpoint `ckpt` on `device`: full mode turns every stored tensor the
+    /// model reads into a variable; LoRA mode loads the base as constants and attaches fresh
+    /// adapters (on the base's device).
     pub fn from_checkpoint(
         ckpt: &Checkpoint,
         mode: TrainMode,
         lora: Option<st_model::lora::LoraConfig>,
+        device: &Device,
     ) -> Result<Self> {
         let opts = LoadOptions {
             mode: OpsMode::Differentiable,
+            device: device.clone(),
             ..LoadOptions::default()
         };
         match mode {
@@ -70,19 +73,18 @@ impl TrainModel {
                             // Tied head: the model reuses embed_tokens.
                             continue;
                         }
-                        let t = ckpt
-                            .store
-                            .load(name, DType::F32, &Device::Cpu)
-                            .map_err(|e| TrainError::Run {
+                        let t = ckpt.store.load(name, DType::F32, device).map_err(|e| {
+                            TrainError::Run {
                                 dir: ckpt.dir.clone(),
                                 message: e.to_string(),
-                            })?;
+                            }
+                        })?;
                         let v = Var::from_tensor(&t)?;
                         data.insert(name.clone(), v.clone());
                         vars.insert(name.clone(), v);
                     }
                 }
-                let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+                let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
                 let model = SpatialVla::new(&ckpt.config, OpsMode::Differentiable, vb)?;
                 Ok(Self {
                     model,
@@ -132,7 +134,7 @@ impl TrainModel {
                     ),
                 });
             }
-            v.set(&t.to_dtype(v.dtype())?)?;
+            v.set(&t.to_dtype(v.dtype())?.to_device(v.device())?)?;
         }
         Ok(())
     }

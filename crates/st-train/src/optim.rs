@@ -33,16 +33,25 @@ impl Default for AdamWParams {
     }
 }
 
-/// AdamW over named variables. The update runs as one fused loop per variable over its f32
-/// values (candle's per-op path allocated ten temporaries per variable and took most of a tiny
-/// model's step).
+/// AdamW over named variables. On the CPU the update runs as one fused loop per variable over
+/// its f32 values (candle's per-op path allocated ten temporaries per variable and took most of
+/// a tiny model's step); on other devices it is the same arithmetic in tensor ops, with the
+/// moments kept on the variable's device.
 #[derive(Debug)]
 pub struct AdamW {
     params: AdamWParams,
     /// Steps taken.
     pub t: u64,
-    m: BTreeMap<String, Vec<f32>>,
-    v: BTreeMap<String, Vec<f32>>,
+    moments: BTreeMap<String, Moments>,
+}
+
+/// One variable's first and second moments.
+#[derive(Debug)]
+enum Moments {
+    /// Host values, for the fused loop.
+    Host { m: Vec<f32>, v: Vec<f32> },
+    /// f32 tensors on the variable's device.
+    Device { m: Tensor, v: Tensor },
 }
 
 fn values(t: &Tensor) -> Result<Vec<f32>> {
@@ -51,16 +60,49 @@ fn values(t: &Tensor) -> Result<Vec<f32>> {
         .to_vec1::<f32>()?)
 }
 
+/// The per-step constants of the update.
+#[derive(Clone, Copy)]
+struct Coefs {
+    b1: f32,
+    b2: f32,
+    step: f32,
+    eps: f32,
+    decay: f32,
+    inv_bc2_sqrt: f32,
+}
+
 impl AdamW {
     /// Zero state for `vars`.
     pub fn new(vars: &BTreeMap<String, Var>, params: AdamWParams) -> Result<Self> {
-        let mut m = BTreeMap::new();
-        let mut v = BTreeMap::new();
+        Self::with_moments(vars, params, |var| var.device().is_cpu())
+    }
+
+    /// Zero state, host moments where `on_host` says so (else tensors on the variable's
+    /// device).
+    fn with_moments(
+        vars: &BTreeMap<String, Var>,
+        params: AdamWParams,
+        on_host: impl Fn(&Var) -> bool,
+    ) -> Result<Self> {
+        let mut moments = BTreeMap::new();
         for (k, var) in vars {
-            m.insert(k.clone(), vec![0f32; var.elem_count()]);
-            v.insert(k.clone(), vec![0f32; var.elem_count()]);
+            let n = var.elem_count();
+            let state = if on_host(var) {
+                Moments::Host {
+                    m: vec![0f32; n],
+                    v: vec![0f32; n],
+                }
+            } else {
+                let z = Tensor::zeros(var.shape(), candle_core::DType::F32, var.device())?;
+                Moments::Device { m: z.clone(), v: z }
+            };
+            moments.insert(k.clone(), state);
         }
-        Ok(Self { params, t: 0, m, v })
+        Ok(Self {
+            params,
+            t: 0,
+            moments,
+        })
     }
 
     /// One update with learning rate `lr` and gradients `grads` (by variable name).
@@ -75,78 +117,123 @@ impl AdamW {
         let t = self.t as i32;
         let bc1 = 1.0 - p.beta1.powi(t);
         let bc2_sqrt = (1.0 - p.beta2.powi(t)).sqrt();
-        let (b1, b2) = (p.beta1 as f32, p.beta2 as f32);
-        let step = (lr / bc1) as f32;
-        let eps = p.eps as f32;
-        let decay = (1.0 - lr * p.weight_decay) as f32;
-        let inv_bc2_sqrt = (1.0 / bc2_sqrt) as f32;
+        let c = Coefs {
+            b1: p.beta1 as f32,
+            b2: p.beta2 as f32,
+            step: (lr / bc1) as f32,
+            eps: p.eps as f32,
+            decay: (1.0 - lr * p.weight_decay) as f32,
+            inv_bc2_sqrt: (1.0 / bc2_sqrt) as f32,
+        };
         for (k, var) in vars {
             let g = grads
                 .get(k)
                 .ok_or_else(|| TrainError::Config(format!("no gradient for `{k}`")))?;
-            let (Some(m), Some(v)) = (self.m.get_mut(k), self.v.get_mut(k)) else {
-                return Err(TrainError::Config(format!(
-                    "optimizer has no state for `{k}`"
-                )));
-            };
-            let g = values(g)?;
-            let mut w = values(var.as_tensor())?;
-            if g.len() != w.len() || m.len() != w.len() {
+            let state = self
+                .moments
+                .get_mut(k)
+                .ok_or_else(|| TrainError::Config(format!("optimizer has no state for `{k}`")))?;
+            if g.elem_count() != var.elem_count() {
                 return Err(TrainError::Config(format!(
                     "`{k}`: gradient has {} values, the variable {}",
-                    g.len(),
-                    w.len()
+                    g.elem_count(),
+                    var.elem_count()
                 )));
             }
-            for (((wi, &gi), mi), vi) in w.iter_mut().zip(&g).zip(m.iter_mut()).zip(v.iter_mut()) {
-                *mi = b1 * *mi + (1.0 - b1) * gi;
-                *vi = b2 * *vi + (1.0 - b2) * gi * gi;
-                let denom = vi.sqrt() * inv_bc2_sqrt + eps;
-                *wi = *wi * decay - step * *mi / denom;
-            }
-            let next = Tensor::from_vec(w, var.shape(), var.device())?.to_dtype(var.dtype())?;
-            var.set(&next)?;
+            let next = match state {
+                Moments::Host { m, v } => host_update(var, &values(g)?, m, v, c)?,
+                Moments::Device { m, v } => device_update(var, g, m, v, c)?,
+            };
+            var.set(&next.to_dtype(var.dtype())?)?;
         }
         Ok(())
     }
 
-    /// The moments as tensors (`m.NAME`, `v.NAME`) for a checkpoint.
+    /// The moments as host tensors (`m.NAME`, `v.NAME`) for a checkpoint.
     pub fn state_tensors(&self) -> Result<BTreeMap<String, Tensor>> {
         let dev = candle_core::Device::Cpu;
         let mut out = BTreeMap::new();
-        for (prefix, map) in [("m", &self.m), ("v", &self.v)] {
-            for (k, x) in map {
-                out.insert(
-                    format!("{prefix}.{k}"),
-                    Tensor::from_slice(x, x.len(), &dev)?,
-                );
-            }
+        for (k, state) in &self.moments {
+            let (m, v) = match state {
+                Moments::Host { m, v } => (
+                    Tensor::from_slice(m, m.len(), &dev)?,
+                    Tensor::from_slice(v, v.len(), &dev)?,
+                ),
+                Moments::Device { m, v } => (
+                    m.flatten_all()?.to_device(&dev)?,
+                    v.flatten_all()?.to_device(&dev)?,
+                ),
+            };
+            out.insert(format!("m.{k}"), m);
+            out.insert(format!("v.{k}"), v);
         }
         Ok(out)
     }
 
     /// Restores the moments from [`AdamW::state_tensors`]' output and the step count.
     pub fn load_state(&mut self, state: &BTreeMap<String, Tensor>, t: u64) -> Result<()> {
-        for (prefix, map) in [("m", &mut self.m), ("v", &mut self.v)] {
-            for (k, x) in map.iter_mut() {
-                let name = format!("{prefix}.{k}");
-                let s = state
-                    .get(&name)
-                    .ok_or_else(|| TrainError::Config(format!("optimizer state lacks `{name}`")))?;
-                let vals = values(s)?;
-                if vals.len() != x.len() {
-                    return Err(TrainError::Config(format!(
-                        "optimizer state `{name}` has {} values, expected {}",
-                        vals.len(),
-                        x.len()
-                    )));
+        let get = |name: String, n: usize| -> Result<&Tensor> {
+            let s = state
+                .get(&name)
+                .ok_or_else(|| TrainError::Config(format!("optimizer state lacks `{name}`")))?;
+            if s.elem_count() != n {
+                return Err(TrainError::Config(format!(
+                    "optimizer state `{name}` has {} values, expected {n}",
+                    s.elem_count()
+                )));
+            }
+            Ok(s)
+        };
+        for (k, moments) in &mut self.moments {
+            match moments {
+                Moments::Host { m, v } => {
+                    *m = values(get(format!("m.{k}"), m.len())?)?;
+                    *v = values(get(format!("v.{k}"), v.len())?)?;
                 }
-                *x = vals;
+                Moments::Device { m, v } => {
+                    let load = |x: &Tensor, name: String| -> Result<Tensor> {
+                        Ok(get(name, x.elem_count())?
+                            .to_dtype(candle_core::DType::F32)?
+                            .reshape(x.shape())?
+                            .to_device(x.device())?)
+                    };
+                    *m = load(m, format!("m.{k}"))?;
+                    *v = load(v, format!("v.{k}"))?;
+                }
             }
         }
         self.t = t;
         Ok(())
     }
+}
+
+/// The fused host loop: updates the moments in place, returns the new weights.
+fn host_update(var: &Var, g: &[f32], m: &mut [f32], v: &mut [f32], c: Coefs) -> Result<Tensor> {
+    let mut w = values(var.as_tensor())?;
+    for (((wi, &gi), mi), vi) in w.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+        *mi = c.b1 * *mi + (1.0 - c.b1) * gi;
+        *vi = c.b2 * *vi + (1.0 - c.b2) * gi * gi;
+        let denom = vi.sqrt() * c.inv_bc2_sqrt + c.eps;
+        *wi = *wi * c.decay - c.step * *mi / denom;
+    }
+    Ok(Tensor::from_vec(w, var.shape(), var.device())?)
+}
+
+/// The same update in tensor ops on the variable's device.
+fn device_update(
+    var: &Var,
+    g: &Tensor,
+    m: &mut Tensor,
+    v: &mut Tensor,
+    c: Coefs,
+) -> Result<Tensor> {
+    let f = |x: f32| f64::from(x);
+    let g = g.to_dtype(candle_core::DType::F32)?.reshape(var.shape())?;
+    *m = ((&*m * f(c.b1))? + (&g * f(1.0 - c.b1))?)?;
+    *v = ((&*v * f(c.b2))? + (g.sqr()? * f(1.0 - c.b2))?)?;
+    let denom = v.sqrt()?.affine(f(c.inv_bc2_sqrt), f(c.eps))?;
+    let w = var.as_tensor().to_dtype(candle_core::DType::F32)?;
+    Ok(((w * f(c.decay))? - (m.div(&denom)? * f(c.step))?)?)
 }
 
 /// The global L2 norm of `grads`.
@@ -209,6 +296,47 @@ mod tests {
         for i in 0..2 {
             assert!((f64::from(w[i]) - wr[i]).abs() < 1e-5, "{w:?} {wr:?}");
         }
+    }
+
+    #[test]
+    fn the_device_path_matches_the_fused_loop() {
+        let dev = Device::Cpu;
+        let make = || {
+            let mut vars = BTreeMap::new();
+            for (k, n) in [("a", 6usize), ("b", 3)] {
+                let init: Vec<f32> = (0..n).map(|i| i as f32 * 0.7 - 1.3).collect();
+                vars.insert(k.to_string(), Var::from_vec(init, n, &dev).unwrap());
+            }
+            vars
+        };
+        let (va, vb) = (make(), make());
+        let p = AdamWParams::default();
+        let mut host = AdamW::with_moments(&va, p, |_| true).unwrap();
+        let mut tens = AdamW::with_moments(&vb, p, |_| false).unwrap();
+        for step in 0..4 {
+            let mut g = BTreeMap::new();
+            for (k, n) in [("a", 6usize), ("b", 3)] {
+                let v: Vec<f32> = (0..n).map(|i| ((i + step) as f32).sin() * 2.0).collect();
+                g.insert(k.to_string(), Tensor::new(v.as_slice(), &dev).unwrap());
+            }
+            host.step(&va, &g, 1e-2).unwrap();
+            tens.step(&vb, &g, 1e-2).unwrap();
+        }
+        for k in ["a", "b"] {
+            let d = st_model::ops::max_abs_diff(va[k].as_tensor(), vb[k].as_tensor()).unwrap();
+            assert!(d < 1e-6, "{k}: {d}");
+        }
+        // The checkpointed state agrees too, and loads back into either kind.
+        let (sh, st) = (host.state_tensors().unwrap(), tens.state_tensors().unwrap());
+        for (k, x) in &sh {
+            assert!(
+                st_model::ops::max_abs_diff(x, &st[k]).unwrap() < 1e-6,
+                "{k}"
+            );
+        }
+        tens.load_state(&sh, host.t).unwrap();
+        let again = tens.state_tensors().unwrap();
+        assert!(st_model::ops::max_abs_diff(&again["v.a"], &sh["v.a"]).unwrap() == 0.0);
     }
 
     #[test]

@@ -375,9 +375,16 @@ impl Trainer {
             processor.bin_policy = data.bin_policy.clone();
         }
         let lora = (cfg.mode == TrainMode::Lora).then(|| cfg.lora_config());
-        let model = TrainModel::from_checkpoint(&ckpt, cfg.mode, lora)?;
+        let dev = cfg.device.resolve()?;
+        let model = TrainModel::from_checkpoint(&ckpt, cfg.mode, lora, &dev)?;
+        let mut data = data;
+        data.intrinsics = data.intrinsics.to_device(&dev)?;
         let aux = if cfg.aux_weight > 0.0 {
-            Some(AuxHead::new(ckpt.config.text_config.hidden_size, cfg.seed)?)
+            Some(AuxHead::new(
+                ckpt.config.text_config.hidden_size,
+                cfg.seed,
+                &dev,
+            )?)
         } else {
             None
         };
@@ -394,7 +401,8 @@ impl Trainer {
                 weight_decay: cfg.weight_decay,
             },
         )?;
-        let tables = SlotTables::new(&processor.bin_policy, ckpt.config.action_token_begin_idx)?;
+        let tables = SlotTables::new(&processor.bin_policy, ckpt.config.action_token_begin_idx)?
+            .to_device(&dev)?;
         Ok(Self {
             cfg,
             run: run.to_path_buf(),

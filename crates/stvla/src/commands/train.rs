@@ -160,6 +160,10 @@ struct RunArgs {
     /// first action id is predicted from. 0: off. Not part of the exported model.
     #[arg(long, default_value_t = 0.0)]
     aux_weight: f64,
+    /// Where the model trains (`--dtype` must stay f32: the weights and the optimizer's moments
+    /// are kept in f32).
+    #[command(flatten)]
+    compute: super::compute::ComputeArgs,
     /// Log every N optimizer steps.
     #[arg(long, default_value_t = 1)]
     log_every: u64,
@@ -246,6 +250,12 @@ impl RunArgs {
             Some(b) => Some(st_model::hub::resolve_checkpoint(b)?),
             None => None,
         };
+        anyhow::ensure!(
+            self.compute.dtype == st_model::Precision::F32,
+            "--dtype {}: training keeps the weights and the optimizer's moments in f32 (--dtype \
+             is for inference: model act, eval, serve)",
+            self.compute.dtype
+        );
         Ok(TrainConfig {
             base,
             preset: self.preset.clone(),
@@ -286,6 +296,7 @@ impl RunArgs {
             base_stats,
             targets: self.targets.parse()?,
             aux_weight: self.aux_weight,
+            device: self.compute.device,
         })
     }
 }
