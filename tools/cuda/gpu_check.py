@@ -9,11 +9,12 @@
    against the reference outputs: f32 within 1e-3, bf16 reported with its tolerance.
 2. Latency: a SpatialVLA-4B-shaped checkpoint with random weights (`model init --preset
    spatialvla_4b`), one observation -> one action chunk (`model act` without --depth: ZoeDepth,
-   SigLIP, Ego3D, prefill, 12 action tokens) in bf16, median and p90 over repeated steps, against
+   SigLIP, Ego3D, prefill, 12 action tokens) in bf16 (`--half`), median and p90 over repeated steps, against
    transformers' PaliGemma2 of the same shapes plus its ZoeDepth in PyTorch eager bf16 (random
    weights, generate 12 tokens), on the same GPU in the same run.
 Writes OUT/gpu_check.json and OUT/gpu_check.md; every stage's failure is recorded, not fatal.
-`--device cpu --quick` runs the same stages on the CPU at tiny shapes (the test of this script).
+`--device cpu --quick --half f16` runs the same stages on the CPU at tiny shapes (the test of this
+script; the CPU has no bf16 matrix product).
 """
 import argparse
 import json
@@ -90,14 +91,14 @@ def parity(args, tmp):
          [("predicted_depth", "predicted_depth_a")], zo),
     ]
     for name, ckpt, inputs, pairs, want in cases:
-        for dtype, tol in (("f32", 1e-3), ("bf16", None)):
+        for dtype, tol in (("f32", 1e-3), (args.half, None)):
             try:
                 got = forward(args.bin, ckpt, inputs, args.device, dtype, tmp)
                 for ours, theirs in pairs:
                     d = max_abs(got[ours], want[theirs])
                     scale = float(np.abs(want[theirs]).max())
-                    # bf16 keeps 8 bits of mantissa: a few 1e-2 of the outputs' scale after a
-                    # dozen layers is its expected error.
+                    # bf16 keeps 8 bits of mantissa (f16 11): a few 1e-2 of the outputs' scale
+                    # after a dozen layers is its expected error.
                     t = tol if tol is not None else 5e-2 * max(scale, 1.0)
                     rows.append({"case": name, "dtype": dtype, "tensor": ours, "max_abs": d,
                                  "scale": scale, "tolerance": t, "ok": d <= t})
@@ -106,14 +107,14 @@ def parity(args, tmp):
     return rows
 
 
-def torch_latency(cfg_path, device, steps, quick):
+def torch_latency(cfg_path, device, steps, half):
     import torch
     from transformers import PaliGemmaConfig, PaliGemmaForConditionalGeneration
     from transformers import ZoeDepthConfig, ZoeDepthForDepthEstimation
 
     cfg = json.load(open(cfg_path))
     dev = torch.device("cuda" if device.startswith("cuda") else "cpu")
-    dt = torch.bfloat16
+    dt = torch.bfloat16 if half == "bf16" else torch.float16
     torch.manual_seed(0)
     pcfg = PaliGemmaConfig(vision_config=cfg["vision_config"], text_config=cfg["text_config"],
                            image_token_index=cfg["image_token_index"],
@@ -164,14 +165,14 @@ def latency(args, tmp):
         cfg = json.load(open(os.path.join(ck, "config.json")))
         text = ",".join(str(i) for i in [2, 651, 2004, 611, 573, 108])
         o, _ = run([args.bin, "-q", "model", "act", ck, "--image", img, "--instruction", "x",
-                    "--text-ids", text, "--device", args.device, "--dtype", "bf16",
+                    "--text-ids", text, "--device", args.device, "--dtype", args.half,
                     "--repeat", str(args.steps), "--json"])
         out["stvla"] = json.loads(o)["timing"]
         out["config"] = {k: cfg[k] for k in ("vision_config", "text_config")}
     except Exception as e:  # noqa: BLE001
         out["stvla_error"] = str(e)[-800:]
     try:
-        out["pytorch"] = torch_latency(os.path.join(ck, "config.json"), args.device, args.steps, args.quick)
+        out["pytorch"] = torch_latency(os.path.join(ck, "config.json"), args.device, args.steps, args.half)
     except Exception as e:  # noqa: BLE001
         out["pytorch_error"] = str(e)[-800:]
     if "stvla" in out and "pytorch" in out:
@@ -189,7 +190,7 @@ def markdown(res):
             lines.append(f"| {r['case']} | {r['dtype']} | {r['tensor']} | {r['max_abs']:.2e} | "
                          f"{r['tolerance']:.1e} | {'yes' if r['ok'] else 'NO'} |")
     lat = res["latency"]
-    lines += ["", f"Latency, {lat['preset']} bf16, one observation -> one chunk:", ""]
+    lines += ["", f"Latency, {lat['preset']} {res['half']}, one observation -> one chunk:", ""]
     for side in ("stvla", "pytorch"):
         v = lat.get(side)
         lines.append(f"- {side}: " + (f"median {v['median_ms']:.1f} ms, p90 {v['p90_ms']:.1f} ms, "
@@ -208,9 +209,11 @@ def main():
     ap.add_argument("--device", default="cuda")
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--half", default="bf16", choices=["bf16", "f16"],
+                    help="the half precision checked beside f32 (the CPU has no bf16: f16 there)")
     args = ap.parse_args()
     os.makedirs(args.out, exist_ok=True)
-    res = {"device": args.device}
+    res = {"device": args.device, "half": args.half}
     try:
         res["device_name"] = subprocess.run(["nvidia-smi", "-L"], capture_output=True, text=True).stdout.strip()
     except OSError:

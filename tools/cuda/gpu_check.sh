@@ -41,7 +41,7 @@ case "${1:?usage: gpu_check.sh prepare|run OUT|cpu OUT}" in
     fixtures "$T/fixtures"
     PY=${PYTHON:-python3}
     "$PY" tools/cuda/gpu_check.py --bin "${STVLA:-${CARGO_TARGET_DIR:-$ROOT/target}/release/stvla}" \
-      --fixtures "$T/fixtures" --out "$OUT" --device cpu --quick --steps 3
+      --fixtures "$T/fixtures" --out "$OUT" --device cpu --quick --half f16 --steps 3
     ;;
   *) echo "gpu_check.sh: unknown step $1 (prepare, run OUT or cpu OUT)" >&2; exit 2 ;;
 esac

@@ -6,7 +6,7 @@
 //! on the CPU the resize runs separably (rows, then columns) over the taps; on other devices it
 //! is two matrix products with the dense interpolation matrices, on the device.
 
-use candle_core::{DType, Device, Result, Tensor};
+use candle_core::{DType, Result, Tensor};
 
 /// The interpolation kernel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -122,11 +122,7 @@ pub fn resize(
         return resize_matmul(x, out_h, out_w, mode, align_corners);
     }
     let planes = b * c;
-    let src = x
-        .to_device(&Device::Cpu)?
-        .to_dtype(DType::F32)?
-        .flatten_all()?
-        .to_vec1::<f32>()?;
+    let src = x.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
     let tw = taps(w, out_w, mode, align_corners);
     let th = taps(h, out_h, mode, align_corners);
     // Columns first: [planes, h, out_w].
@@ -156,9 +152,7 @@ pub fn resize(
             }
         }
     }
-    Tensor::from_vec(out, (b, c, out_h, out_w), &Device::Cpu)?
-        .to_dtype(x.dtype())?
-        .to_device(x.device())
+    Tensor::from_vec(out, (b, c, out_h, out_w), x.device())?.to_dtype(x.dtype())
 }
 
 /// The dense `[out, input]` matrix of one axis's taps.
@@ -228,6 +222,7 @@ pub fn reflect_pad(x: &Tensor, pad: usize) -> Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use candle_core::Device;
 
     #[test]
     fn the_device_path_matches_the_host_loop() {

@@ -226,6 +226,21 @@ fn checkpoint_eval_writes_videos_and_sweeps_combine() {
         "{err}"
     );
 
+    // A run's precision is checked with the run named, and bf16 is refused on the CPU.
+    for (dtype, want) in [("f64", "run 1 (odd)"), ("bf16", "--dtype bf16 needs a GPU")] {
+        std::fs::write(
+            &sweep,
+            format!(
+                "out = {out:?}\n[[run]]\nlabel = \"odd\"\npolicy = {ck:?}\ndtype = \"{dtype}\"\n",
+                out = tmp.path().join("odd").to_str().unwrap(),
+                ck = ck.to_str().unwrap()
+            ),
+        )
+        .unwrap();
+        let (ok, _, err) = stvla(&["eval", "sweep", sweep.to_str().unwrap()]);
+        assert!(!ok && err.contains(want), "{dtype}: {err}");
+    }
+
     // Runs are keyed by the checkpoint's content: new weights at the same path are refused in
     // the old run's folder instead of being mixed into its table.
     let single = tmp.path().join("single");

@@ -197,6 +197,14 @@ pub(crate) fn evaluate(s: &Setting) -> anyhow::Result<EvalInfo> {
         run["ensemble"] = (!stvla.no_ensemble).into();
         run["depth"] = stvla.depth.name().into();
         run["tracker"] = stvla.tracker.describe();
+        // Other precisions and devices give other numbers: other runs (f32 on the CPU keeps
+        // the keys of runs made before these settings existed).
+        if stvla.compute.dtype != st_model::Precision::F32 {
+            run["dtype"] = stvla.compute.dtype.to_string().into();
+        }
+        if stvla.compute.device != st_model::DeviceChoice::Cpu {
+            run["device"] = stvla.compute.device.to_string().into();
+        }
     }
     if let Some(q) = &stvla.quantize {
         run["quantize"] = q.display().to_string().into();
@@ -338,6 +346,11 @@ struct SweepRun {
     tracker_resolution: Option<String>,
     /// A checkpoint whose action grid quantises the policy's actions.
     quantize: Option<PathBuf>,
+    /// Where the checkpoint runs (`cpu`, `cuda`, `cuda:N`, `auto`; default cpu).
+    #[serde(default)]
+    device: st_model::DeviceChoice,
+    /// Its precision (`f32`, `bf16`, `f16`; default f32).
+    dtype: Option<String>,
 }
 
 fn all() -> String {
@@ -426,6 +439,15 @@ fn sweep(config: &Path) -> anyhow::Result<()> {
                 )
                 .with_context(|| format!("{}: run {} ({})", config.display(), i + 1, r.label))?,
                 quantize: r.quantize.clone(),
+                compute: super::compute::ComputeArgs {
+                    device: r.device,
+                    dtype: match &r.dtype {
+                        Some(d) => d.parse().with_context(|| {
+                            format!("{}: run {} ({})", config.display(), i + 1, r.label)
+                        })?,
+                        None => st_model::Precision::F32,
+                    },
+                },
                 ..StVlaArgs::default()
             },
             tasks: file.tasks.clone(),

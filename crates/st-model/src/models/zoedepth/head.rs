@@ -91,9 +91,7 @@ fn attract(a: &Tensor, c: &Tensor, mean: bool) -> Result<Tensor> {
             }
         }
     }
-    Tensor::from_vec(out, (b, k, h, w), &candle_core::Device::Cpu)?
-        .to_dtype(c.dtype())?
-        .to_device(c.device())
+    Tensor::from_vec(out, (b, k, h, w), c.device())?.to_dtype(c.dtype())
 }
 
 /// [`attract`] in tensor ops on the inputs' device (f32), `[B, K, nA, H, W]` in between.
@@ -130,22 +128,6 @@ struct LogBinomial {
     rest: Vec<f32>,
     min_temp: f64,
     max_temp: f64,
-}
-
-impl LogBinomial {
-    fn new(n_classes: usize, min_temp: f64, max_temp: f64) -> Self {
-        #[allow(clippy::cast_precision_loss)]
-        let km1 = (n_classes - 1) as f32;
-        #[allow(clippy::cast_precision_loss)]
-        let ks: Vec<f32> = (0..n_classes).map(|k| k as f32).collect();
-        Self {
-            lb: ks.iter().map(|&k| log_binom(km1, k)).collect(),
-            rest: ks.iter().map(|&k| km1 - k).collect(),
-            ks,
-            min_temp,
-            max_temp,
-        }
-    }
 }
 
 /// `log(nCk)` by Stirling as HF computes it (`eps = 1e-7`), in f32.
@@ -191,6 +173,20 @@ impl ConditionalLogBinomial {
 }
 
 impl LogBinomial {
+    fn new(n_classes: usize, min_temp: f64, max_temp: f64) -> Self {
+        #[allow(clippy::cast_precision_loss)]
+        let km1 = (n_classes - 1) as f32;
+        #[allow(clippy::cast_precision_loss)]
+        let ks: Vec<f32> = (0..n_classes).map(|k| k as f32).collect();
+        Self {
+            lb: ks.iter().map(|&k| log_binom(km1, k)).collect(),
+            rest: ks.iter().map(|&k| km1 - k).collect(),
+            ks,
+            min_temp,
+            max_temp,
+        }
+    }
+
     /// The expectation of `centres` `[B, K, H, W]` under the distribution whose parameters are
     /// the softplus outputs `pt` `[B, 4, H, W]`, fused per pixel on the host (HF's order of
     /// operations).
@@ -232,9 +228,7 @@ impl LogBinomial {
                 out[bi * hw + j] = d;
             }
         }
-        Tensor::from_vec(out, (b, 1, h, w), &candle_core::Device::Cpu)?
-            .to_dtype(centres.dtype())?
-            .to_device(centres.device())
+        Tensor::from_vec(out, (b, 1, h, w), centres.device())?.to_dtype(centres.dtype())
     }
 
     /// [`Self::expectation_host`] in tensor ops on the inputs' device (f32).
