@@ -12,6 +12,8 @@
    SigLIP, Ego3D, prefill, 12 action tokens) in bf16 (`--half`), median and p90 over repeated steps, against
    transformers' PaliGemma2 of the same shapes plus its ZoeDepth in PyTorch eager bf16 (random
    weights, generate 12 tokens), on the same GPU in the same run.
+3. Training: one LoRA r32 step of `stvla train --device D` on that checkpoint (batch 1 and 8, f32
+   weights), samples/s and peak GPU memory, against peft + transformers on the same shapes.
 Writes OUT/gpu_check.json and OUT/gpu_check.md; every stage's failure is recorded, not fatal.
 `--device cpu --quick --half f16` runs the same stages on the CPU at tiny shapes (the test of this
 script; the CPU has no bf16 matrix product).
@@ -180,6 +182,105 @@ def latency(args, tmp):
     return out
 
 
+class GpuMemory:
+    """The most GPU memory in use (MiB, nvidia-smi every 100 ms) while the block runs."""
+
+    def __enter__(self):
+        self.proc = None
+        try:
+            self.proc = subprocess.Popen(
+                ["nvidia-smi", "--query-gpu=memory.used", "--format=csv,noheader,nounits",
+                 "-lms", "100"], stdout=subprocess.PIPE, text=True)
+        except OSError:
+            pass
+        return self
+
+    def __exit__(self, *exc):
+        self.peak_mib = None
+        if self.proc:
+            self.proc.terminate()
+            vals = [int(x) for x in self.proc.stdout.read().split() if x.isdigit()]
+            self.peak_mib = max(vals) if vals else None
+
+
+def torch_train_step(cfg_path, device, batch, steps):
+    """peft LoRA r32 on transformers' PaliGemma2 of the checkpoint's shapes, f32 as ours."""
+    import torch
+    from peft import LoraConfig, get_peft_model
+    from transformers import PaliGemmaConfig, PaliGemmaForConditionalGeneration
+
+    cfg = json.load(open(cfg_path))
+    dev = torch.device("cuda" if device.startswith("cuda") else "cpu")
+    torch.manual_seed(0)
+    pcfg = PaliGemmaConfig(vision_config=cfg["vision_config"], text_config=cfg["text_config"],
+                           image_token_index=cfg["image_token_index"],
+                           projection_dim=cfg["projection_dim"])
+    with torch.device(dev):
+        model = PaliGemmaForConditionalGeneration(pcfg)
+    targets = ["q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj",
+               "fc1", "fc2", "out_proj", "linear"]
+    model = get_peft_model(model, LoraConfig(r=32, lora_alpha=32, target_modules=targets))
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-4)
+    s = cfg["vision_config"]["image_size"]
+    n = (s // cfg["vision_config"]["patch_size"]) ** 2
+    text = [2, 651, 2004, 611, 573, 108]
+    act = list(range(cfg["action_token_begin_idx"], cfg["action_token_begin_idx"] + 12)) + [1]
+    ids = torch.tensor([[cfg["image_token_index"]] * n + text + act] * batch, device=dev)
+    tt = torch.cat([torch.zeros(batch, n + len(text), dtype=torch.long),
+                    torch.ones(batch, len(act), dtype=torch.long)], 1).to(dev)
+    labels = torch.where(tt == 1, ids, torch.full_like(ids, -100))
+    px = torch.rand(batch, 3, s, s, device=dev)
+
+    def step():
+        out = model(input_ids=ids, pixel_values=px, token_type_ids=tt, labels=labels)
+        out.loss.backward()
+        opt.step()
+        opt.zero_grad(set_to_none=True)
+        if dev.type == "cuda":
+            torch.cuda.synchronize()
+
+    step()
+    times = []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        step()
+        times.append(time.perf_counter() - t0)
+    peak = torch.cuda.max_memory_allocated() if dev.type == "cuda" else None
+    return {"samples_per_s": batch / statistics.median(times), "peak_memory": peak}
+
+
+def training(args, tmp, ck):
+    """One LoRA r32 step of `stvla train` on the latency stage's checkpoint, batch 1 and 8."""
+    out = {}
+    store = os.path.join(tmp, "store")
+    try:
+        run([args.bin, "-q", "sim", "record", "--expert", "reactive", "--tasks", "eggplant",
+             "--episodes", "0..1", "--width", "320", "--height", "240", "--out", store])
+    except Exception as e:  # noqa: BLE001
+        return {"error": str(e)[-800:]}
+    for batch in (1, 8):
+        row = {}
+        r = os.path.join(tmp, f"train_b{batch}")
+        try:
+            with GpuMemory() as mem:
+                run([args.bin, "-q", "train", "--base", ck, "--mode", "lora", "--lora-rank", "32",
+                     "--lora-alpha", "32", "--data", store, "--traces", "none", "--stats", "data",
+                     "--batch-size", str(batch), "--epochs", "1", "--stop-after", str(args.train_steps + 1),
+                     "--device", args.device, "--no-progress", "--out", r])
+            m = [json.loads(line) for line in open(os.path.join(r, "metrics.jsonl"))][1:]
+            row["stvla"] = {"samples_per_s": statistics.median(x["samples_per_s"] for x in m),
+                            "steps": len(m), "peak_gpu_mib": mem.peak_mib}
+        except Exception as e:  # noqa: BLE001
+            row["stvla_error"] = str(e)[-800:]
+        try:
+            row["pytorch"] = torch_train_step(os.path.join(ck, "config.json"), args.device, batch,
+                                              args.train_steps)
+        except Exception as e:  # noqa: BLE001
+            row["pytorch_error"] = str(e)[-800:]
+        out[f"batch_{batch}"] = row
+    return out
+
+
 def markdown(res):
     lines = [f"# GPU check ({res['device_name']})", "", "| case | dtype | tensor | max abs | tolerance | ok |",
              "|---|---|---|---:|---:|---|"]
@@ -198,6 +299,16 @@ def markdown(res):
                                       if v else lat.get(side + "_error", "?")))
     if "ratio_median" in lat:
         lines.append(f"- ratio (stvla / PyTorch, median): {lat['ratio_median']:.2f}")
+    lines += ["", "LoRA r32 training step (f32 weights, median samples/s; peak memory):", ""]
+    for name, row in res.get("training", {}).items():
+        if not isinstance(row, dict):
+            lines.append(f"- {name}: {row}")
+            continue
+        for side in ("stvla", "pytorch"):
+            v = row.get(side)
+            lines.append(f"- {name} {side}: " + (
+                f"{v['samples_per_s']:.2f} samples/s, memory {v.get('peak_gpu_mib') or v.get('peak_memory')}"
+                if v else str(row.get(side + "_error", "?"))[:300]))
     return "\n".join(lines) + "\n"
 
 
@@ -209,6 +320,7 @@ def main():
     ap.add_argument("--device", default="cuda")
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--train-steps", type=int, default=5)
     ap.add_argument("--half", default="bf16", choices=["bf16", "f16"],
                     help="the half precision checked beside f32 (the CPU has no bf16: f16 there)")
     args = ap.parse_args()
@@ -224,6 +336,9 @@ def main():
         print(json.dumps(res["parity"], indent=1), flush=True)
         res["latency"] = latency(args, tmp)
         print(json.dumps(res["latency"], indent=1), flush=True)
+        ck = os.path.join(tmp, res["latency"]["preset"])
+        res["training"] = training(args, tmp, ck) if os.path.isdir(ck) else {"error": "no checkpoint"}
+        print(json.dumps(res["training"], indent=1), flush=True)
     with open(os.path.join(args.out, "gpu_check.json"), "w") as f:
         json.dump(res, f, indent=1)
     md = markdown(res)

@@ -15,7 +15,7 @@ use st_policy::{
 use crate::arrays;
 use crate::errors;
 use crate::traces::cotracker;
-use crate::zoe::check_device;
+use crate::zoe::load_options;
 
 /// A control policy with explicit episodes, called as openpi's policies are.
 #[pyclass(frozen, module = "spatial_traces")]
@@ -73,7 +73,7 @@ impl Policy {
     #[pyo3(signature = (
         dir, traces="c", buffer=30, device="cpu", depth="observation", tracker="lk",
         weights=None, resolution=(384, 512), trace_window=None, ensemble=true, seed=0,
-        unnorm_key=None, max_prompt_tokens=512
+        unnorm_key=None, max_prompt_tokens=512, dtype="f32"
     ))]
     #[allow(clippy::too_many_arguments)]
     fn load(
@@ -91,8 +91,9 @@ impl Policy {
         seed: u64,
         unnorm_key: Option<String>,
         max_prompt_tokens: usize,
+        dtype: &str,
     ) -> PyResult<Self> {
-        check_device(device)?;
+        let opts = load_options(device, dtype)?;
         let traces: TraceInput = traces.parse().map_err(errors::policy)?;
         let depth: DepthSource = depth
             .parse()
@@ -115,8 +116,7 @@ impl Policy {
         }
         let dir = errors::checkpoint_dir(&dir, "Policy.load")?;
         let policy = py.detach(|| -> PyResult<StVlaPolicy> {
-            let model = StVlaModel::load_with_depth(&dir, depth, &Default::default())
-                .map_err(errors::policy)?;
+            let model = StVlaModel::load_with_depth(&dir, depth, &opts).map_err(errors::policy)?;
             StVlaPolicy::new(Arc::new(model), cfg).map_err(errors::policy)
         })?;
         Ok(Self {

@@ -79,8 +79,12 @@ def test_failed_loads_raise_and_leave_the_interpreter_working(tmp_path):
         st.Policy.load(tmp_path / "broken")
     with pytest.raises(FileNotFoundError, match="ZoeDepth.load"):
         st.ZoeDepth.load(tmp_path / "missing")
-    with pytest.raises(ValueError, match="device"):
+    with pytest.raises(ValueError, match="device: --device cuda:0: this stvla was built without CUDA"):
         st.Policy.load(tmp_path, device="cuda")
+    with pytest.raises(ValueError, match="device: device `gpu`"):
+        st.ZoeDepth.load(tmp_path, device="gpu")
+    with pytest.raises(ValueError, match="dtype: --dtype bf16 needs a GPU"):
+        st.ZoeDepth.load(tmp_path, dtype="bf16")
     # A policy that was never loaded cannot be stepped; the scripted one still works.
     p = st.Policy.scripted()
     with pytest.raises(KeyError, match="observation/image"):

@@ -123,8 +123,12 @@ class ZoeDepth:
     """ZoeDepth (standalone, or the ``vision_zoe_model`` inside a SpatialVLA checkpoint)."""
 
     @staticmethod
-    def load(dir: _Path, device: str = "cpu", size: Optional[int] = None) -> "ZoeDepth":
-        """Loads checkpoint ``dir`` (or a hub id ``org/name[@rev]`` in the local cache)."""
+    def load(
+        dir: _Path, device: str = "cpu", size: Optional[int] = None, dtype: str = "f32"
+    ) -> "ZoeDepth":
+        """Loads checkpoint ``dir`` (or a hub id ``org/name[@rev]`` in the local cache);
+        ``device`` "cpu", "cuda", "cuda:N" or "auto" (GPUs need a build with CUDA), ``dtype``
+        "f32", "bf16" (GPU only) or "f16"."""
     def predict(self, rgb: npt.NDArray[np.uint8]) -> npt.NDArray[np.float32]:
         """Depth in metres, float32 [H, W], of a uint8 [H, W, 3] image."""
 
@@ -146,8 +150,10 @@ class Policy:
         seed: int = 0,
         unnorm_key: Optional[str] = None,
         max_prompt_tokens: int = 512,
+        dtype: str = "f32",
     ) -> "Policy":
-        """An ST-VLA checkpoint with ``stvla serve``'s settings."""
+        """An ST-VLA checkpoint with ``stvla serve``'s settings (``device`` and ``dtype`` as
+        ``ZoeDepth.load``'s)."""
     @staticmethod
     def scripted() -> "Policy":
         """The simulator's scripted expert (needs ``observation/privileged``, which ``Env``
