@@ -261,6 +261,11 @@ fn learner_args(s: &DaggerSettings, seed: u64) -> anyhow::Result<StVlaArgs> {
         trace_window: s.train.trace_window,
         depth: s.train.depth,
         seed,
+        // The rollouts and evaluations run where the rounds train.
+        compute: super::compute::ComputeArgs {
+            device: s.train.device,
+            dtype: st_model::Precision::F32,
+        },
         ..StVlaArgs::default()
     })
 }
