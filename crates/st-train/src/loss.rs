@@ -127,15 +127,16 @@ pub fn batch_forward(
         .flat_map(|e| e.input_ids.iter().copied())
         .collect();
     let ids = Tensor::from_vec(ids, (b, t), &dev)?;
-    let cat = |f: &dyn Fn(&Example) -> &Tensor| -> Result<Tensor> {
-        if b == 1 {
-            return Ok(f(first).clone());
-        }
-        let v: Vec<&Tensor> = exs.iter().map(|e| f(e)).collect();
-        Ok(Tensor::cat(&v, 0)?)
-    };
     // Examples live on the host; the batch goes to the model's device.
-    let cat = |f: &dyn Fn(&Example) -> &Tensor| -> Result<Tensor> { Ok(cat(f)?.to_device(&dev)?) };
+    let cat = |f: &dyn Fn(&Example) -> &Tensor| -> Result<Tensor> {
+        let batch = if b == 1 {
+            f(first).clone()
+        } else {
+            let v: Vec<&Tensor> = exs.iter().map(|e| f(e)).collect();
+            Tensor::cat(&v, 0)?
+        };
+        Ok(batch.to_device(&dev)?)
+    };
     let pixels = cat(&|e| &e.pixel_values)?;
     let pixels = if pixels.dtype() == DType::U8 {
         pixels.to_dtype(DType::F32)?.affine(1.0 / 255.0, 0.0)?

@@ -361,7 +361,7 @@ impl Trainer {
         } else {
             None
         };
-        let data = load_dataset(
+        let mut data = load_dataset(
             &cfg,
             &store,
             &ckpt.config,
@@ -377,7 +377,6 @@ impl Trainer {
         let lora = (cfg.mode == TrainMode::Lora).then(|| cfg.lora_config());
         let dev = cfg.device.resolve()?;
         let model = TrainModel::from_checkpoint(&ckpt, cfg.mode, lora, &dev)?;
-        let mut data = data;
         data.intrinsics = data.intrinsics.to_device(&dev)?;
         let aux = if cfg.aux_weight > 0.0 {
             Some(AuxHead::new(

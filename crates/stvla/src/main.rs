@@ -10,19 +10,21 @@ static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 
 use clap::{Parser, Subcommand};
 
-/// The version line, with the devices this binary runs models on.
-#[cfg(feature = "cuda")]
-const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), " (devices: cpu, cuda)");
-/// The version line, with the devices this binary runs models on.
-#[cfg(not(feature = "cuda"))]
-const VERSION: &str = concat!(
-    env!("CARGO_PKG_VERSION"),
-    " (devices: cpu; built without --features cuda)"
-);
+/// The version line, with the devices this binary runs models on (as `model info` says them).
+fn version() -> &'static str {
+    static VERSION: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    VERSION.get_or_init(|| {
+        format!(
+            "{} (devices: {})",
+            env!("CARGO_PKG_VERSION"),
+            st_model::device::supported_devices()
+        )
+    })
+}
 
 /// Spatial Traces for VLA policies: tracking, traced depth, simulation, data, models, training.
 #[derive(Parser, Debug)]
-#[command(name = "stvla", version = VERSION, about, long_about = None)]
+#[command(name = "stvla", version = version(), about, long_about = None)]
 struct Cli {
     /// More log output (`-v`: debug, `-vv`: trace); `RUST_LOG` overrides.
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]

@@ -7,10 +7,10 @@ use anyhow::{bail, Context};
 use st_model::candle_core::{DType, Device};
 use st_model::checkpoint::{read_tensors, write_tensors};
 use st_model::config::ModelKind;
-
-use super::compute::ComputeArgs;
 use st_model::prompt::InputMode;
 use st_model::{Checkpoint, LoadOptions, SpatialVlaConfig};
+
+use super::compute::ComputeArgs;
 
 /// Arguments of `stvla model`.
 #[derive(clap::Args, Debug)]
