@@ -8,6 +8,8 @@
 #   section 11: ROLLOUTS= TARGETS=state-deltas tools/experiments/traces_eggplant.sh EXP [STVLA]
 #   section 12: tools/experiments/traces_eggplant.sh EXP [STVLA]   (TARGETS=state-deltas too)
 #   section 14: STATS=data tools/experiments/traces_eggplant.sh EXP [STVLA]
+#   section 16: TASK=spoon ARMS=none STATS=data tools/experiments/traces_eggplant.sh EXP [STVLA]
+# TASK (default eggplant) runs the same recipe on another task; ARMS (default "none c") the arms.
 # Every stage skips what is done, so running it again after an interruption resumes (training
 # through `stvla train resume`).
 set -euo pipefail
@@ -23,19 +25,21 @@ TARGETS=${TARGETS:-actions}
 # The action statistics: `base` (the default's, fitted to state deltas) or `data` (refitted to
 # this store's targets; the base's action grids stay). Section 14 measured `data` on the labels.
 STATS=${STATS:-base}
+TASK=${TASK:-eggplant}
+ARMS=${ARMS:-none c}
 mkdir -p "$EXP"
 STORE="$EXP/store"
 # Section 11's expert episodes (random:300, 0..120): reruns skip what is stored.
-"$B" -q sim record --expert reactive --layouts random:300 --tasks eggplant --episodes 0..60 \
+"$B" -q sim record --expert reactive --layouts random:300 --tasks "$TASK" --episodes 0..60 \
   --seed 11 --width 320 --height 240 --only-successful --out "$STORE"
-"$B" -q sim record --expert reactive --layouts random:300 --tasks eggplant --episodes 60..120 \
+"$B" -q sim record --expert reactive --layouts random:300 --tasks "$TASK" --episodes 60..120 \
   --perturb-steps 6 --seed 12 --width 320 --height 240 --only-successful --out "$STORE"
 arm() {
   local T=$1 S="$EXP/store_$1" RUN="$EXP/run_$1"
   [ -d "$S" ] || { cp -r "$STORE" "$S.tmp" && mv "$S.tmp" "$S"; }
   # On-policy data: the default with this arm's traces, the expert executing half the steps.
   [ -z "$ROLLOUTS" ] || "$B" -q sim record --policy "$ROOT/checkpoints/default" --traces "$T" --beta 0.5 \
-    --layouts random:300 --tasks eggplant --episodes "$ROLLOUTS" --seed 21 --width 320 \
+    --layouts random:300 --tasks "$TASK" --episodes "$ROLLOUTS" --seed 21 --width 320 \
     --height 240 --out "$S"
   if [ -f "$RUN/final/model.safetensors" ]; then :
   elif [ -d "$RUN/checkpoints" ]; then "$B" train resume "$RUN" --no-progress
@@ -45,16 +49,18 @@ arm() {
       --schedule cosine --seed 0 --checkpoint-every 250 --no-progress --out "$RUN"
   fi
   [ -f "$EXP/ck_$T/config.json" ] || "$B" train export "$RUN" --out "$EXP/ck_$T"
-  "$B" eval --policy "$EXP/ck_$T" --traces "$T" --layouts random:200 --tasks eggplant \
+  "$B" eval --policy "$EXP/ck_$T" --traces "$T" --layouts random:200 --tasks "$TASK" \
     --episodes 0..100 --width 320 --height 240 --seed 0 --jobs 1 --video-width 0 \
     --out "$EXP/ev_$T"
 }
-# The two arms side by side, one thread each.
-arm none > "$EXP/arm_none.log" 2>&1 &
-arm c > "$EXP/arm_c.log" 2>&1 &
-wait %1 && wait %2
+# The arms side by side, one thread each.
+pids=()
+for T in $ARMS; do arm "$T" > "$EXP/arm_$T.log" 2>&1 & pids+=($!); done
+for p in "${pids[@]}"; do wait "$p"; done
 # The base itself on the same episodes, for the paired comparison.
 "$B" eval --policy "$ROOT/checkpoints/default" --traces none --layouts random:200 \
-  --tasks eggplant --episodes 0..100 --width 320 --height 240 --seed 0 --jobs 1 \
+  --tasks "$TASK" --episodes 0..100 --width 320 --height 240 --seed 0 --jobs 1 \
   --video-width 0 --out "$EXP/ev_base"
-python3 "$ROOT/tools/experiments/compare.py" "$EXP/ev_base" "$EXP/ev_none" "$EXP/ev_c"
+evs=()
+for T in $ARMS; do evs+=("$EXP/ev_$T"); done
+python3 "$ROOT/tools/experiments/compare.py" "$EXP/ev_base" "${evs[@]}"

@@ -27,6 +27,7 @@ pub mod observation;
 pub mod progress;
 pub mod random;
 pub mod shared;
+pub mod tracker;
 
 pub use action::Action;
 pub use depth::{DepthEstimator, DepthSource, ObservationDepth};
@@ -35,3 +36,4 @@ pub use error::CoreError;
 pub use geometry::{Intrinsics, Pose};
 pub use image::{DepthMap, GrayImage, Rgb8Image};
 pub use observation::Observation;
+pub use tracker::{PointTracker, TrackError, Tracks};

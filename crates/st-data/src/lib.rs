@@ -1,5 +1,5 @@
 //! Datasets: the Bridge RLDS/TFRecord reader, the project's episode store, training targets,
-//! normalisation statistics, and training samples with traces.
+//! normalisation statistics and privileged object positions.
 //!
 //! - [`tfrecord`]: TFRecord framing with CRC-32C checks, streamed record by record.
 //! - [`example`]: `tf.train.Example` as prost-derived structs.
@@ -8,7 +8,6 @@
 //! - [`targets`]: SpatialVLA's training targets from Bridge (drop first, binarise, deltas).
 //! - [`stats`]: normalisation statistics in SpatialVLA's `statistics` JSON shape.
 //! - [`store`]: the episode store the simulator records into and training reads from.
-//! - [`samples`]: training samples with Spatial Traces computed by `st-traces`, cached on disk.
 //! - [`privileged`]: object positions recorded for training-only auxiliary targets.
 //!
 //! ```
@@ -21,7 +20,6 @@ pub mod error;
 pub mod example;
 pub mod privileged;
 pub mod rlds;
-pub mod samples;
 pub mod stats;
 pub mod store;
 pub mod targets;

@@ -124,7 +124,7 @@ pub fn run_dagger_episode(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use st_policy::ScriptedPolicy;
+    use crate::ScriptedPolicy;
     use st_sim::rollout::run_expert;
     use st_sim::{AssetSource, EnvConfig};
 

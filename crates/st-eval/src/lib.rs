@@ -13,6 +13,7 @@ pub mod closed_loop;
 pub mod error;
 pub mod report;
 pub mod run;
+pub mod scripted;
 pub mod shard;
 pub mod video;
 
@@ -20,4 +21,5 @@ pub use closed_loop::{policy_observation, run_episode};
 pub use error::EvalError;
 pub use report::{EpisodeResult, EvalInfo, Rates, TaskMetrics, TaskRates, TASK_GROUP};
 pub use run::{run_eval, EvalPlan};
+pub use scripted::ScriptedPolicy;
 pub use shard::{merge, Shard};

@@ -8,11 +8,10 @@
 
 use std::time::Instant;
 
-use st_core::Rgb8Image;
+use st_core::{PointTracker, Rgb8Image};
 use st_model::candle_core::Device;
-use st_model::cotracker::CoTrackerTracker;
+use st_model::cotracker::{points_on_a_grid, CoTrackerTracker};
 use st_model::models::cotracker3::{formula_weights, CoTracker3, CoTrackerConfig};
-use st_traces::{grid_queries, GridConfig, PointTracker};
 
 /// The `stvla` binary's allocator, so the benchmark measures what users run.
 #[global_allocator]
@@ -59,7 +58,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let model = CoTracker3::from_tensors(&cfg, formula_weights(&cfg, &dev)?, &dev)?;
     let mut tracker = CoTrackerTracker::new(model).with_support_grid(0);
     let size = 256;
-    let queries = grid_queries(size, size, &GridConfig::default());
+    // The traces' default grid: 30 x 30 points, CoTracker's margin.
+    let queries = points_on_a_grid(30, size as f32, size as f32);
     for t in lens {
         let frames: Vec<Rgb8Image> = (0..t).map(|i| frame(i, size)).collect();
         let refs: Vec<&Rgb8Image> = frames.iter().collect();

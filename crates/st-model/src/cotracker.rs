@@ -1,4 +1,4 @@
-//! CoTracker3 behind the [`PointTracker`] trait of `st-traces`, as upstream's `CoTrackerPredictor`
+//! CoTracker3 behind the [`PointTracker`] trait of `st-core`, as upstream's `CoTrackerPredictor`
 //! runs the offline model: the clip is resized to the model resolution (bilinear,
 //! `align_corners=True`), the queries are scaled by `(res - 1) / (size - 1)`, a 6x6 support grid
 //! on frame 0 is appended, the model runs 6 refinements, and the tracks are scaled back. A point
@@ -18,9 +18,8 @@
 use std::path::Path;
 
 use candle_core::{Device, Tensor};
+use st_core::tracker::{PointTracker, TrackError, Tracks};
 use st_core::Rgb8Image;
-use st_traces::tracker::{PointTracker, Tracks};
-use st_traces::TraceError;
 
 use crate::error::{ModelError, Result};
 use crate::models::cotracker3::{resize_bilinear_align_corners, CoTracker3, CoTrackerConfig};
@@ -198,11 +197,11 @@ impl PointTracker for CoTrackerTracker {
         &mut self,
         frames: &[&Rgb8Image],
         queries: &[[f32; 2]],
-    ) -> st_traces::error::Result<Tracks> {
+    ) -> std::result::Result<Tracks, TrackError> {
         let q: Vec<[f32; 3]> = queries.iter().map(|p| [0.0, p[0], p[1]]).collect();
         let (pos, score) = self
             .track_queries(frames, &q)
-            .map_err(|e| TraceError::Tracker {
+            .map_err(|e| TrackError::Failed {
                 tracker: "cotracker3".into(),
                 message: e.to_string(),
             })?;

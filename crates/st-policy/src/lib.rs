@@ -19,7 +19,6 @@ pub mod error;
 pub mod policy;
 pub mod quantized;
 pub mod replay;
-pub mod scripted;
 pub mod stvla;
 
 pub use error::PolicyError;
@@ -28,6 +27,5 @@ pub use policy::{
 };
 pub use quantized::{ActionGrid, QuantizedPolicy};
 pub use replay::ReplayPolicy;
-pub use scripted::ScriptedPolicy;
 pub use st_core::DepthSource;
 pub use stvla::{StVlaConfig, StVlaModel, StVlaPolicy, TraceInput};

@@ -16,7 +16,7 @@ pub struct PolicyObservation {
     pub intrinsics: Option<Intrinsics>,
     /// Proprioceptive state, when the caller sends it.
     pub state: Option<Vec<f32>>,
-    /// The simulator's expert state ([`st_sim::expert::ExpertState::to_vec`]), sent by our
+    /// The simulator's expert state (`st_sim::expert::ExpertState::to_vec`), sent by our
     /// simulator for the scripted policy; other policies ignore it.
     pub privileged: Option<Vec<f64>>,
     /// The instruction.

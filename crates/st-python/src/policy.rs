@@ -9,7 +9,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 use st_core::DepthSource;
 use st_policy::{
-    PolicyObservation, ScriptedPolicy, StVlaConfig, StVlaModel, StVlaPolicy, TraceInput,
+    PolicyObservation, StVlaConfig, StVlaModel, StVlaPolicy, TraceInput,
 };
 
 use crate::arrays;
@@ -128,7 +128,7 @@ impl Policy {
     #[staticmethod]
     fn scripted() -> Self {
         Self {
-            inner: Mutex::new(Box::new(ScriptedPolicy::new())),
+            inner: Mutex::new(Box::new(st_eval::ScriptedPolicy::new())),
         }
     }
 

@@ -444,7 +444,7 @@ pub fn track<'py>(
             let refs: Vec<&Rgb8Image> = video.iter().collect();
             t.track(&refs, &q)
         })
-        .map_err(errors::trace)?;
+        .map_err(|e| errors::trace(e.into()))?;
     let (n, f) = (tracks.len(), video.len());
     let flat: Vec<f32> = tracks.points.iter().flatten().flatten().copied().collect();
     let vis: Vec<bool> = tracks.visible.iter().flatten().copied().collect();

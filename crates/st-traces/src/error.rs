@@ -35,3 +35,25 @@ pub enum TraceError {
 
 /// Result alias of `st-traces`.
 pub type Result<T, E = TraceError> = std::result::Result<T, E>;
+
+impl From<st_core::TrackError> for TraceError {
+    fn from(e: st_core::TrackError) -> Self {
+        match e {
+            st_core::TrackError::Invalid(m) => Self::Invalid(m),
+            st_core::TrackError::Failed { tracker, message } => Self::Tracker { tracker, message },
+            st_core::TrackError::Core(e) => Self::Core(e),
+        }
+    }
+}
+
+impl From<TraceError> for st_core::TrackError {
+    fn from(e: TraceError) -> Self {
+        match e {
+            TraceError::Tracker { tracker, message } => Self::Failed { tracker, message },
+            TraceError::Core(e) => Self::Core(e),
+            e @ (TraceError::SizeMismatch { .. } | TraceError::Invalid(_)) => {
+                Self::Invalid(e.to_string())
+            }
+        }
+    }
+}

@@ -11,7 +11,6 @@ pub mod pipeline;
 pub mod raster;
 pub mod rgb_render;
 pub mod select;
-pub mod tracker;
 
 pub use buffer::{BufferedFrame, ObservationBuffer};
 pub use demo::{demo_sequence, DemoConfig, DemoFrame};
@@ -22,4 +21,4 @@ pub use lk::{LkConfig, LucasKanade, StreamingLk};
 pub use pipeline::{SpatialTraces, SpatialTracesConfig, StepOutput, TrackerMode};
 pub use rgb_render::{draw_traces_rgb, RgbRenderConfig};
 pub use select::{select_traces, ActivitySpan, NoTrace, SelectConfig, Selection, Trace};
-pub use tracker::{PointTracker, Tracks};
+pub use st_core::tracker::{PointTracker, TrackError, Tracks};

@@ -30,7 +30,7 @@ pub use streaming::StreamingLk;
 use st_core::Rgb8Image;
 
 use crate::error::{Result, TraceError};
-use crate::tracker::{PointTracker, Tracks};
+use st_core::tracker::{PointTracker, TrackError, Tracks};
 use lanes::{Isa, Lanes, WithLanes};
 use pyramid::Pyramid;
 use refine::{Params, Scratch};
@@ -276,7 +276,18 @@ impl PointTracker for LucasKanade {
         "lk"
     }
 
-    fn track(&mut self, frames: &[&Rgb8Image], queries: &[[f32; 2]]) -> Result<Tracks> {
+    fn track(
+        &mut self,
+        frames: &[&Rgb8Image],
+        queries: &[[f32; 2]],
+    ) -> std::result::Result<Tracks, TrackError> {
+        Ok(self.track_clip(frames, queries)?)
+    }
+}
+
+impl LucasKanade {
+    /// [`PointTracker::track`] with this crate's error.
+    fn track_clip(&mut self, frames: &[&Rgb8Image], queries: &[[f32; 2]]) -> Result<Tracks> {
         self.cfg.validate()?;
         let Some(first) = frames.first() else {
             return Err(TraceError::Invalid(

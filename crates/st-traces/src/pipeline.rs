@@ -20,7 +20,7 @@ use crate::error::{Result, TraceError};
 use crate::grid::{grid_queries, GridConfig};
 use crate::lk::{LkConfig, LucasKanade, StreamingLk};
 use crate::select::{select_traces, NoTrace, SelectConfig, Trace};
-use crate::tracker::{PointTracker, Tracks};
+use st_core::tracker::{PointTracker, Tracks};
 
 /// How the tracks of a step are obtained.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

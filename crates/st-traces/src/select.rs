@@ -29,7 +29,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, TraceError};
-use crate::tracker::Tracks;
+use st_core::tracker::Tracks;
 
 /// Over which positions a track's activity (mean per-step displacement) is measured.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

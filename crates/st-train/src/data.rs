@@ -14,7 +14,7 @@ use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use st_core::DepthSource;
 use st_data::rlds::rlds_to_store;
-use st_data::samples::{SampleConfig, SampleDepth, SampleIter, SampleTracker, TrainingSample};
+use crate::samples::{SampleConfig, SampleDepth, SampleIter, SampleTracker, TrainingSample};
 use st_data::stats::{DatasetStats, StatsAccumulator};
 use st_data::targets::{build_targets, Execution};
 use st_data::{EpisodeStore, RldsOptions, TfdsDataset};

@@ -13,6 +13,7 @@
 //! - [`trainer`]: the loop, the run directory, checkpoints, resume, validation.
 //! - [`export`]: a trained run as an HF-layout checkpoint directory (adapters merged).
 //! - [`plot`]: the loss-curve PNG.
+//! - [`samples`]: training samples with Spatial Traces computed by `st-traces`, cached on disk.
 //!
 //! ```
 //! use st_train::config::TrainConfig;
@@ -30,6 +31,7 @@ pub mod loss;
 pub mod model;
 pub mod optim;
 pub mod plot;
+pub mod samples;
 pub mod trainer;
 
 pub use config::TrainConfig;

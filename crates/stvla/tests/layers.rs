@@ -1,17 +1,18 @@
-//! The layer rule of ARCHITECTURE.md: a crate's `[dependencies]` name only crates of lower rows.
+//! The layer rule of ARCHITECTURE.md: a crate's dependencies (normal, dev and build) name only
+//! crates of lower rows, and ARCHITECTURE.md's table says which ones each crate names.
 
 #![allow(
     clippy::unwrap_used,
     reason = "test code: a failed unwrap is a failed test"
 )]
 
+use std::collections::BTreeSet;
 use std::path::PathBuf;
 
 /// ARCHITECTURE.md's rows, lowest first.
-const ROWS: [&[&str]; 6] = [
+const ROWS: [&[&str]; 5] = [
     &["st-core"],
-    &["st-traces"],
-    &["st-data", "st-model", "st-sim"],
+    &["st-traces", "st-data", "st-model", "st-sim"],
     &["st-policy"],
     &["st-train", "st-eval", "st-serve"],
     &["stvla", "st-python"],
@@ -21,33 +22,72 @@ fn row(name: &str) -> Option<usize> {
     ROWS.iter().position(|r| r.contains(&name))
 }
 
-#[test]
-fn no_crate_depends_on_one_of_its_row_or_above() {
+/// Each crate of `crates/` with the crates of ours it depends on (any kind of dependency).
+fn our_dependencies() -> Vec<(String, BTreeSet<String>)> {
     let crates = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let mut seen = 0;
+    let mut out = Vec::new();
     for entry in std::fs::read_dir(&crates).unwrap() {
         let dir = entry.unwrap().path();
-        let Ok(toml) = std::fs::read_to_string(dir.join("Cargo.toml")) else {
+        let Ok(text) = std::fs::read_to_string(dir.join("Cargo.toml")) else {
             continue;
         };
-        let name = dir.file_name().unwrap().to_string_lossy().into_owned();
-        let Some(mine) = row(&name) else {
+        let manifest: toml::Table = text.parse().unwrap();
+        let name = manifest["package"]["name"].as_str().unwrap().to_owned();
+        let deps = ["dependencies", "dev-dependencies", "build-dependencies"]
+            .iter()
+            .filter_map(|k| manifest.get(*k).and_then(toml::Value::as_table))
+            .flat_map(|t| t.keys())
+            .filter(|d| row(d).is_some())
+            .cloned()
+            .collect();
+        out.push((name, deps));
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn no_crate_depends_on_one_of_its_row_or_above() {
+    let all = our_dependencies();
+    for (name, deps) in &all {
+        let Some(mine) = row(name) else {
             panic!("crate {name} is not in ARCHITECTURE.md's rows (add it there and here)");
         };
-        seen += 1;
-        let deps = toml
-            .split("\n[")
-            .find(|s| s.starts_with("dependencies]"))
-            .unwrap_or("");
-        for line in deps.lines().skip(1) {
-            let dep = line.split(['=', '.', ' ']).next().unwrap_or("").trim();
-            if let Some(r) = row(dep) {
-                assert!(
-                    r < mine,
-                    "{name} (row {mine}) depends on {dep} (row {r}): not below it"
-                );
-            }
+        for dep in deps {
+            let r = row(dep).unwrap();
+            assert!(
+                r < mine,
+                "{name} (row {mine}) depends on {dep} (row {r}): not below it"
+            );
         }
     }
-    assert_eq!(seen, ROWS.iter().map(|r| r.len()).sum::<usize>());
+    assert_eq!(all.len(), ROWS.iter().map(|r| r.len()).sum::<usize>());
+}
+
+#[test]
+fn architecture_md_names_each_crates_dependencies() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../ARCHITECTURE.md");
+    let text = std::fs::read_to_string(&path).unwrap();
+    for (name, deps) in our_dependencies() {
+        if name == "stvla" {
+            continue; // "every crate"
+        }
+        // The table row `| `name` | its job | may depend on |`.
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("| `{name}` |")))
+            .unwrap_or_else(|| panic!("ARCHITECTURE.md has no table row for {name}"));
+        let last = line.trim_end_matches('|').rsplit('|').next().unwrap();
+        let listed: BTreeSet<String> = last
+            .split('`')
+            .skip(1)
+            .step_by(2)
+            .filter(|d| row(d).is_some())
+            .map(str::to_owned)
+            .collect();
+        assert_eq!(
+            listed, deps,
+            "ARCHITECTURE.md's row of {name} lists {listed:?}, its Cargo.toml {deps:?}"
+        );
+    }
 }

@@ -10,7 +10,7 @@ use super::refine::{Params, Scratch};
 use super::{build_pyramid, check_frame_size, check_frame_usable, seedable, step_point, LkConfig};
 use crate::error::{Result, TraceError};
 use crate::grid::{grid_queries, GridConfig};
-use crate::tracker::Tracks;
+use st_core::tracker::Tracks;
 
 /// One track: its grid slot, the frame it was born on and its visible positions.
 #[derive(Clone, Debug)]

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use st_policy::{
-    ActionGrid, DepthSource, Policy, PolicyFactory, QuantizedPolicy, ReplayPolicy, ScriptedPolicy,
+    ActionGrid, DepthSource, Policy, PolicyFactory, QuantizedPolicy, ReplayPolicy,
     StVlaConfig, StVlaModel, StVlaPolicy, TraceInput,
 };
 use st_serve::client::RemotePolicy;
@@ -190,7 +190,7 @@ impl PolicySource {
 
     fn plain_factory(&self, st: &StVlaArgs) -> anyhow::Result<PolicyFactory> {
         Ok(match self {
-            Self::Scripted => Arc::new(|| Ok(Box::new(ScriptedPolicy::new()) as Box<dyn Policy>)),
+            Self::Scripted => Arc::new(|| Ok(Box::new(st_eval::ScriptedPolicy::new()) as Box<dyn Policy>)),
             Self::Replay { actions, horizon } => {
                 let template = ReplayPolicy::from_json_file(actions, *horizon)?;
                 Arc::new(move || Ok(Box::new(template.clone()) as Box<dyn Policy>))

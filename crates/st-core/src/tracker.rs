@@ -1,8 +1,8 @@
-//! The point-tracker interface shared by Lucas–Kanade and CoTracker3.
+//! The point-tracker interface shared by Lucas–Kanade (`st-traces`) and CoTracker3 (`st-model`),
+//! beside [`crate::DepthEstimator`] so that neither implementation depends on the other's crate.
 
-use st_core::Rgb8Image;
-
-use crate::error::Result;
+use crate::error::CoreError;
+use crate::Rgb8Image;
 
 /// Tracks of `N` points through `T` frames: `points[i][t]` is the pixel position `[x, y]` of point
 /// `i` in frame `t` (pixel centres at integer coordinates, as OpenCV and CoTracker use), and
@@ -36,6 +36,25 @@ impl Tracks {
     }
 }
 
+/// Why a point tracker could not track.
+#[derive(Debug, thiserror::Error)]
+pub enum TrackError {
+    /// The frames, the queries or the tracker's settings are not usable (the message names which).
+    #[error("{0}")]
+    Invalid(String),
+    /// The tracker itself failed (for example a learned model's forward pass).
+    #[error("tracker {tracker}: {message}")]
+    Failed {
+        /// The tracker's name (`"cotracker3"`).
+        tracker: String,
+        /// What went wrong.
+        message: String,
+    },
+    /// File or image I/O.
+    #[error(transparent)]
+    Core(#[from] CoreError),
+}
+
 /// A point tracker in *window* mode: given a clip and query points on its first frame, it returns
 /// every point's position and visibility in every frame of the clip.
 pub trait PointTracker: Send {
@@ -44,5 +63,9 @@ pub trait PointTracker: Send {
 
     /// Tracks `queries` (pixel positions on `frames[0]`) through all of `frames`. All frames must
     /// have one size; the result has `queries.len()` tracks of `frames.len()` positions.
-    fn track(&mut self, frames: &[&Rgb8Image], queries: &[[f32; 2]]) -> Result<Tracks>;
+    fn track(
+        &mut self,
+        frames: &[&Rgb8Image],
+        queries: &[[f32; 2]],
+    ) -> Result<Tracks, TrackError>;
 }

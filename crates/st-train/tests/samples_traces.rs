@@ -3,7 +3,7 @@
 #![allow(clippy::unwrap_used, reason = "test helpers panic on bad fixtures")]
 
 use st_core::{Action, Episode, EpisodeMeta, Step};
-use st_data::samples::{SampleConfig, SampleIter, TrainingSample};
+use st_train::samples::{SampleConfig, SampleIter, TrainingSample};
 use st_data::store::EpisodeStore;
 use st_traces::{demo_sequence, DemoConfig, SpatialTraces};
 

@@ -2,7 +2,7 @@
 //!
 //! For each episode, the same [`SpatialTraces`] pipeline as at inference runs over the
 //! episode's own frames in order (step `t` sees frames `0..=t` only) with the episode's depth,
-//! and each training target ([`crate::targets`]) becomes one [`TrainingSample`]: the frame, its
+//! and each training target ([`st_data::targets`]) becomes one [`TrainingSample`]: the frame, its
 //! traced depth, the instruction and the action chunk of [`SampleConfig::chunk`] targets starting
 //! at it. At the end of an episode the chunk is padded as SpatialVLA (after OpenVLA's
 //! `chunk_act_obs`) does: indices past the last target repeat the last target, and
@@ -30,9 +30,11 @@ use st_traces::{
     draw_traces_rgb, LkConfig, PointTracker, RgbRenderConfig, SpatialTraces, SpatialTracesConfig,
 };
 
-use crate::error::{DataError, Result};
-use crate::store::EpisodeStore;
-use crate::targets::{build_targets, TargetConfig};
+use st_data::targets::{build_targets, TargetConfig};
+use st_data::{DataError, EpisodeStore};
+
+/// Samples are data: their errors are `st-data`'s.
+type Result<T> = std::result::Result<T, DataError>;
 
 /// Settings of the sample iterator.
 #[derive(Clone, Debug)]
@@ -178,9 +180,9 @@ pub struct TrainingSample {
     pub actions: Vec<[f32; 7]>,
     /// `true` where `actions[k]` is padding.
     pub action_pad: Vec<bool>,
-    /// The privileged auxiliary target of the frame ([`crate::privileged::object_offsets`]),
+    /// The privileged auxiliary target of the frame ([`st_data::privileged::object_offsets`]),
     /// when the episode records object positions.
-    pub aux: Option<[f32; crate::privileged::AUX_DIM]>,
+    pub aux: Option<[f32; st_data::privileged::AUX_DIM]>,
 }
 
 /// Yields the samples of a store's episodes, episode by episode.
@@ -313,7 +315,7 @@ impl<'a> SampleIter<'a> {
                 traced_rgb,
                 actions,
                 action_pad,
-                aux: crate::privileged::object_offsets(&ep.steps[frame]),
+                aux: st_data::privileged::object_offsets(&ep.steps[frame]),
             });
         }
         Ok(samples)

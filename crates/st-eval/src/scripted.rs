@@ -5,8 +5,7 @@ use st_sim::adapter::raw_action_of_yaw_only;
 use st_sim::expert::{Expert, ExpertState, Params};
 use st_sim::Task;
 
-use crate::error::{PolicyError, Result};
-use crate::policy::{ActionChunk, Policy, PolicyMetadata, PolicyObservation};
+use st_policy::{ActionChunk, Policy, PolicyError, PolicyMetadata, PolicyObservation};
 
 /// The scripted expert of `st-sim`, one raw action per call (Bridge's action space, like every
 /// policy here: [`st_sim::adapter::env_action`] turns it into the simulator's).
@@ -38,7 +37,7 @@ impl Policy for ScriptedPolicy {
         self.expert = None;
     }
 
-    fn infer(&mut self, obs: &PolicyObservation) -> Result<ActionChunk> {
+    fn infer(&mut self, obs: &PolicyObservation) -> Result<ActionChunk, PolicyError> {
         let v = obs.privileged.as_deref().ok_or_else(|| {
             PolicyError::BadObservation(
                 "the scripted policy needs `observation/privileged` (the simulator's expert \
