@@ -35,9 +35,28 @@ pub enum CoreError {
         /// Number of values given.
         got: usize,
     },
+    /// A JSON file could not be parsed (or a value of it had the wrong type) or encoded.
+    #[error("{path}: {}{message}", key_part(key))]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// The dotted key path of the bad value (empty for a syntax error).
+        key: String,
+        /// What was wrong.
+        message: String,
+    },
     /// A value was outside what is allowed.
     #[error("{0}")]
     Invalid(String),
+}
+
+/// "key `K`: " before a JSON error's message, when it names a key.
+fn key_part(key: &str) -> String {
+    if key.is_empty() {
+        String::new()
+    } else {
+        format!("key `{key}`: ")
+    }
 }
 
 /// Result alias of `st-core`.

@@ -1,8 +1,8 @@
 //! Shared types of the spatial-traces runtime.
 //!
 //! Everything that crosses a crate boundary lives here: 8-bit RGB images, metric depth maps,
-//! pinhole intrinsics, rigid poses, the 7-D end-effector action and the observation of one
-//! control step, plus image file I/O with errors that name the file.
+//! pinhole intrinsics, rigid poses, the 7-D end-effector action, episodes, the depth-estimator
+//! and point-tracker traits, plus image and JSON file I/O with errors that name the file.
 //!
 //! ```
 //! use st_core::{DepthMap, Intrinsics, Rgb8Image};
@@ -23,10 +23,9 @@ pub mod font;
 pub mod geometry;
 pub mod image;
 pub mod io;
-pub mod observation;
+pub mod json;
 pub mod progress;
 pub mod random;
-pub mod shared;
 pub mod tracker;
 
 pub use action::Action;
@@ -35,5 +34,4 @@ pub use episode::{Episode, EpisodeMeta, Metric, Step};
 pub use error::CoreError;
 pub use geometry::{Intrinsics, Pose};
 pub use image::{DepthMap, GrayImage, Rgb8Image};
-pub use observation::Observation;
 pub use tracker::{PointTracker, TrackError, Tracks};

@@ -63,9 +63,5 @@ pub trait PointTracker: Send {
 
     /// Tracks `queries` (pixel positions on `frames[0]`) through all of `frames`. All frames must
     /// have one size; the result has `queries.len()` tracks of `frames.len()` positions.
-    fn track(
-        &mut self,
-        frames: &[&Rgb8Image],
-        queries: &[[f32; 2]],
-    ) -> Result<Tracks, TrackError>;
+    fn track(&mut self, frames: &[&Rgb8Image], queries: &[[f32; 2]]) -> Result<Tracks, TrackError>;
 }

@@ -9,16 +9,12 @@
 //! `MODE` is `records` (framing and CRCs only), `episodes` (plus `tf.train.Example` parsing into
 //! episodes) or `frames` (plus JPEG decoding of every `image_0` frame). Prints one JSON line.
 
+use st_testutil::cpu::process_seconds;
 use std::path::PathBuf;
 
 use st_data::rlds::{DecodeImages, RldsOptions, RldsReader};
 use st_data::tfrecord::TfRecordReader;
 use st_data::TfdsDataset;
-
-/// CPU time of this process in seconds (`CLOCK_PROCESS_CPUTIME_ID`).
-fn cpu_seconds() -> f64 {
-    cpu_time::ProcessTime::try_now().map_or(f64::NAN, |t| t.as_duration().as_secs_f64())
-}
 
 /// Passes over the data per timed repetition (the time reported is per pass).
 const PASSES: u32 = 10;
@@ -71,7 +67,7 @@ fn main() -> std::process::ExitCode {
     let mut best = f64::INFINITY;
     let mut counts = (0, 0, 0);
     for _ in 0..reps {
-        let t0 = cpu_seconds();
+        let t0 = process_seconds();
         for _ in 0..PASSES {
             match one_pass(&ds, &args[1]) {
                 Ok(c) => counts = c,
@@ -81,7 +77,7 @@ fn main() -> std::process::ExitCode {
                 }
             }
         }
-        best = best.min((cpu_seconds() - t0) / f64::from(PASSES));
+        best = best.min((process_seconds() - t0) / f64::from(PASSES));
     }
     println!(
         "{{\"mode\":\"{}\",\"cpu_s\":{best},\"records\":{},\"episodes\":{},\"frames\":{}}}",

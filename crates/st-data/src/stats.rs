@@ -130,18 +130,13 @@ impl StatsAccumulator {
 pub fn write_statistics(path: &Path, name: &str, stats: &DatasetStats) -> Result<()> {
     let mut map = BTreeMap::new();
     map.insert(name.to_string(), stats.clone());
-    let mut bytes = serde_json::to_vec_pretty(&map).map_err(|e| DataError::json(path, e))?;
-    bytes.push(b'\n');
-    st_core::io::write_atomic(path, &bytes)?;
-    Ok(())
+    Ok(st_core::json::write_json(path, &map)?)
 }
 
 /// Reads a `statistics` JSON map (`{name: {action: ...}}`), as [`write_statistics`] writes it
 /// and as SpatialVLA's `processor_config.json` holds it under `statistics`.
 pub fn read_statistics(path: &Path) -> Result<BTreeMap<String, DatasetStats>> {
-    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
-    let map: BTreeMap<String, DatasetStats> =
-        serde_json::from_slice(&bytes).map_err(|e| DataError::json(path, e))?;
+    let map: BTreeMap<String, DatasetStats> = st_core::json::read_json(path)?;
     for (k, v) in &map {
         let a = &v.action;
         for (field, len) in [
@@ -195,7 +190,7 @@ mod tests {
 
     #[test]
     fn reads_spatialvla_excerpt_shape() {
-        let Some(p) = st_core::shared::shared_spec("spatialvla_processor_excerpt.json") else {
+        let Some(p) = st_testutil::shared_spec("spatialvla_processor_excerpt.json") else {
             return;
         };
         let v: serde_json::Value = serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap();

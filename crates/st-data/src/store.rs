@@ -48,6 +48,7 @@ use std::path::{Path, PathBuf};
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 use st_core::episode::{Episode, EpisodeMeta, Metric, Step};
+use st_core::json::{read_json, write_json};
 use st_core::{io as cio, Action, Intrinsics, Pose};
 
 use crate::error::{DataError, Result};
@@ -128,17 +129,6 @@ pub struct EpisodeStore {
 
 fn frame_name(t: usize) -> String {
     format!("{t:04}.png")
-}
-
-fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
-    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
-    serde_json::from_slice(&bytes).map_err(|e| DataError::json(path, e))
-}
-
-fn to_json_bytes<T: Serialize>(path: &Path, v: &T) -> Result<Vec<u8>> {
-    let mut bytes = serde_json::to_vec_pretty(v).map_err(|e| DataError::json(path, e))?;
-    bytes.push(b'\n');
-    Ok(bytes)
 }
 
 impl EpisodeStore {
@@ -245,7 +235,7 @@ impl EpisodeStore {
             version: FORMAT_VERSION,
             episodes: self.entries.clone(),
         };
-        cio::write_atomic(&path, &to_json_bytes(&path, &file)?)?;
+        write_json(&path, &file)?;
         Ok(())
     }
 
@@ -342,7 +332,7 @@ impl EpisodeStore {
                 .collect(),
         };
         let path = dir.join("episode.json");
-        cio::write_atomic(&path, &to_json_bytes(&path, &json)?)?;
+        write_json(&path, &json)?;
         Ok(())
     }
 

@@ -11,7 +11,7 @@ use st_data::targets::{build_targets, TargetConfig};
 use st_data::TfdsDataset;
 
 fn dataset() -> Option<PathBuf> {
-    st_core::shared::shared_data("bridge_rlds_debug/bridge_dataset/1.0.0")
+    st_testutil::shared_data("bridge_rlds_debug/bridge_dataset/1.0.0")
 }
 
 fn fixture() -> Value {

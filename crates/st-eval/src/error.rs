@@ -26,6 +26,9 @@ pub enum EvalError {
     /// The output folder holds a run with other settings.
     #[error("{0}")]
     Mismatch(String),
+    /// The episode store (recording).
+    #[error(transparent)]
+    Data(#[from] st_data::DataError),
     /// A core I/O error (atomic writes).
     #[error(transparent)]
     Core(#[from] st_core::CoreError),

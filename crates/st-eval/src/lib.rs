@@ -6,11 +6,14 @@
 //! and are executed in order, and the episode is scored with the simulator's metrics.
 //! [`run::run_eval`] runs many episodes in parallel, resumably, and writes `eval_info.json`, the
 //! paper's table (`results.md`) and its bar chart (`chart.png`).
+//! [`record`] records episodes (experts, or DAgger rollouts labelled by the reactive expert)
+//! into an episode store for training.
 //! [`shard`] splits a run over machines (`--shard K/N`) and merges the finished shards.
 
 pub mod chart;
 pub mod closed_loop;
 pub mod error;
+pub mod record;
 pub mod report;
 pub mod run;
 pub mod scripted;

@@ -13,6 +13,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
+use st_core::json::{read_json, write_json};
 use st_policy::{ActionChunk, Policy, PolicyFactory, PolicyMetadata, PolicyObservation};
 use st_sim::{Env, EnvConfig, Task};
 use st_traces::Trace;
@@ -57,26 +58,6 @@ pub struct EvalPlan {
 /// and the total.
 pub type Progress<'a> = &'a (dyn Fn(&EpisodeResult, usize, usize, bool) + Sync);
 
-pub(crate) fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> {
-    let text = serde_json::to_string_pretty(v).map_err(|e| EvalError::File {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    st_core::io::write_atomic(path, text.as_bytes())?;
-    Ok(())
-}
-
-pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|e| EvalError::File {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    serde_json::from_str(&text).map_err(|e| EvalError::File {
-        path: path.to_path_buf(),
-        message: format!("not the expected JSON: {e}"),
-    })
-}
-
 fn create_dir(path: &Path) -> Result<()> {
     std::fs::create_dir_all(path).map_err(|e| EvalError::File {
         path: path.to_path_buf(),
@@ -104,7 +85,7 @@ fn check_run_file(out: &Path, run: &serde_json::Value) -> Result<()> {
         }
         return Ok(());
     }
-    write_json(&path, run)
+    Ok(write_json(&path, run)?)
 }
 
 /// Records the frames a policy sees, with its traces, into a [`Video`].

@@ -10,9 +10,11 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
+use st_core::json::{read_json, write_json};
+
 use crate::error::{EvalError, Result};
 use crate::report::{EpisodeResult, EvalInfo};
-use crate::run::{read_json, run_label, write_json, write_summary};
+use crate::run::{run_label, write_summary};
 
 /// The most shards a run is split into.
 pub const MAX_SHARDS: usize = 10_000;
@@ -215,7 +217,7 @@ fn write_merged(
     }
     write_json(&dir.join("run.json"), run)?;
     write_summary(dir, &[(run_label(run), info.clone())])?;
-    write_json(&dir.join("eval_info.json"), info)
+    Ok(write_json(&dir.join("eval_info.json"), info)?)
 }
 
 fn remove_dir(path: &Path) -> Result<()> {

@@ -6,6 +6,7 @@
 //! `cargo run --release -p st-model --example bench_cotracker -- 16 30` prints, per window
 //! length, the CPU seconds and wall seconds of one run (minimum over `REPS`, default 1).
 
+use st_testutil::cpu::process_seconds;
 use std::time::Instant;
 
 use st_core::{PointTracker, Rgb8Image};
@@ -16,16 +17,6 @@ use st_model::models::cotracker3::{formula_weights, CoTracker3, CoTrackerConfig}
 /// The `stvla` binary's allocator, so the benchmark measures what users run.
 #[global_allocator]
 static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
-
-fn cpu_seconds() -> f64 {
-    // utime + stime of this process from /proc/self/stat (clock ticks of 1/100 s).
-    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let rest = s.rsplit(')').next().unwrap_or("");
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ut: f64 = f.get(11).and_then(|v| v.parse().ok()).unwrap_or(0.0);
-    let st: f64 = f.get(12).and_then(|v| v.parse().ok()).unwrap_or(0.0);
-    (ut + st) / 100.0
-}
 
 /// A deterministic textured frame that drifts by one pixel per frame.
 fn frame(t: usize, size: usize) -> Rgb8Image {
@@ -43,6 +34,11 @@ fn frame(t: usize, size: usize) -> Rgb8Image {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    // The model's stage times are `debug` events: RUST_LOG=st_model::models::cotracker3=debug.
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
     let args: Vec<String> = std::env::args().skip(1).collect();
     let reps: usize = std::env::var("REPS")
         .ok()
@@ -65,9 +61,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let refs: Vec<&Rgb8Image> = frames.iter().collect();
         let mut best = (f64::INFINITY, f64::INFINITY);
         for _ in 0..reps {
-            let (c0, w0) = (cpu_seconds(), Instant::now());
+            let (c0, w0) = (process_seconds(), Instant::now());
             let tracks = tracker.track(&refs, &queries)?;
-            let (c, w) = (cpu_seconds() - c0, w0.elapsed().as_secs_f64());
+            let (c, w) = (process_seconds() - c0, w0.elapsed().as_secs_f64());
             assert_eq!(tracks.len(), queries.len());
             best = (best.0.min(c), best.1.min(w));
         }

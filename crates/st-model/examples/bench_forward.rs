@@ -8,6 +8,7 @@
 //! the process's peak and current resident memory. `tools/bench/forward_torch.py` runs the
 //! transformers side and interleaves.
 
+use st_testutil::cpu::process_seconds;
 use std::path::Path;
 
 use st_model::candle_core::{DType, Device, Tensor};
@@ -21,23 +22,13 @@ use st_model::{Checkpoint, LoadOptions, ModelInputs};
 #[global_allocator]
 static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 
-fn cpu_seconds() -> f64 {
-    // utime + stime of this process from /proc/self/stat (clock ticks of 1/100 s).
-    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let rest = s.rsplit(')').next().unwrap_or("");
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ut: f64 = f.get(11).and_then(|v| v.parse().ok()).unwrap_or(0.0);
-    let st: f64 = f.get(12).and_then(|v| v.parse().ok()).unwrap_or(0.0);
-    (ut + st) / 100.0
-}
-
 fn min_cpu<F: FnMut()>(reps: usize, mut f: F) -> f64 {
     f(); // warm-up
     (0..reps)
         .map(|_| {
-            let t0 = cpu_seconds();
+            let t0 = process_seconds();
             f();
-            cpu_seconds() - t0
+            process_seconds() - t0
         })
         .fold(f64::INFINITY, f64::min)
 }
@@ -125,10 +116,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         Some("load") => {
             let dir = Path::new(args.get(2).ok_or("load DIR")?);
-            let t0 = cpu_seconds();
+            let t0 = process_seconds();
             let ck = Checkpoint::open(dir)?;
             let m = ck.load_model(&LoadOptions::default())?;
-            let load = cpu_seconds() - t0;
+            let load = process_seconds() - t0;
             let bytes: usize = ck
                 .store
                 .files

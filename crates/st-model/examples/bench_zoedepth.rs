@@ -7,6 +7,7 @@
 //! one real-size BEiT-L layer at 384 (1024 wide, 16 heads, 577 tokens, relative position bias).
 //! `tools/bench/zoedepth_torch.py drive` runs the transformers side and interleaves.
 
+use st_testutil::cpu::process_seconds;
 use std::path::Path;
 
 use st_model::candle_core::{DType, Device, Tensor};
@@ -18,23 +19,13 @@ use st_model::LoadOptions;
 #[global_allocator]
 static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 
-fn cpu_seconds() -> f64 {
-    // utime + stime of this process from /proc/self/stat (clock ticks of 1/100 s).
-    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let rest = s.rsplit(')').next().unwrap_or("");
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ut: f64 = f.get(11).and_then(|v| v.parse().ok()).unwrap_or(0.0);
-    let st: f64 = f.get(12).and_then(|v| v.parse().ok()).unwrap_or(0.0);
-    (ut + st) / 100.0
-}
-
 fn min_cpu<F: FnMut()>(reps: usize, mut f: F) -> f64 {
     f(); // warm-up
     (0..reps)
         .map(|_| {
-            let t0 = cpu_seconds();
+            let t0 = process_seconds();
             f();
-            cpu_seconds() - t0
+            process_seconds() - t0
         })
         .fold(f64::INFINITY, f64::min)
 }

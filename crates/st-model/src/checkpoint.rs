@@ -14,12 +14,13 @@ use candle_core::{DType, Device, Shape, Tensor};
 use candle_nn::VarBuilder;
 use memmap2::Mmap;
 
-use crate::config::{read_json, SpatialVlaConfig};
+use crate::config::SpatialVlaConfig;
 use crate::error::{ModelError, Result};
 use crate::models::spatialvla::SpatialVla;
 use crate::models::zoedepth::ZoeDepth;
 use crate::ops::OpsMode;
 use crate::processor::ProcessorConfig;
+use st_core::json::read_json;
 
 /// Where one tensor lies.
 #[derive(Debug, Clone)]
@@ -555,12 +556,7 @@ pub fn write_sharded(
             "weight_map": weight_map,
         });
         let path = dir.join("model.safetensors.index.json");
-        let text = serde_json::to_vec_pretty(&index).map_err(|e| ModelError::Json {
-            path: path.clone(),
-            key: String::new(),
-            message: e.to_string(),
-        })?;
-        st_core::io::write_atomic(&path, &text)?;
+        st_core::json::write_json(&path, &index)?;
         written.push(path);
     }
     Ok(written)

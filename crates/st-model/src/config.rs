@@ -6,6 +6,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use st_core::json::read_json;
+
 use crate::error::{ModelError, Result};
 use crate::models::zoedepth::ZoeDepthConfig;
 
@@ -549,28 +551,10 @@ impl SpatialVlaConfig {
     }
 }
 
-/// Parses a JSON file into `T`; errors name the file and the dotted key path.
-pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    parse_json(path, &text)
-}
-
-/// Parses JSON text (from `path`, used in errors) into `T`.
-pub fn parse_json<T: serde::de::DeserializeOwned>(path: &Path, text: &str) -> Result<T> {
-    let de = &mut serde_json::Deserializer::from_str(text);
-    serde_path_to_error::deserialize(de).map_err(|e| ModelError::Json {
-        path: path.to_path_buf(),
-        key: e.path().to_string(),
-        message: e.inner().to_string(),
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use st_core::json::parse_json;
 
     #[test]
     fn presets_validate_and_defaults_match_hf() {

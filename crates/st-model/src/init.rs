@@ -10,6 +10,7 @@ use candle_core::{DType, Device, Shape, Tensor};
 use candle_nn::VarBuilder;
 use rand::SeedableRng;
 use rand_distr_lite::normal_pair;
+use st_core::json::write_json;
 
 use crate::config::SpatialVlaConfig;
 use crate::error::{ModelError, Result};
@@ -128,7 +129,7 @@ pub fn write_random_zoedepth(dir: &Path, cfg: &ZoeDepthConfig, seed: u64) -> Res
         );
         obj.insert("torch_dtype".into(), serde_json::json!("float32"));
     }
-    write_json(&dir.join("config.json"), &c)
+    Ok(write_json(&dir.join("config.json"), &c)?)
 }
 
 fn sample_weights(
@@ -185,16 +186,6 @@ pub fn uniform_bin_policy() -> BinPolicy {
             yaw_bins: lin(5, 16),
         },
     }
-}
-
-fn write_json(path: &Path, v: &serde_json::Value) -> Result<()> {
-    let text = serde_json::to_string_pretty(v).map_err(|e| ModelError::Json {
-        path: path.to_path_buf(),
-        key: String::new(),
-        message: e.to_string(),
-    })?;
-    st_core::io::write_atomic(path, text.as_bytes())?;
-    Ok(())
 }
 
 /// Writes a random checkpoint of `cfg` into `dir` (created if needed), with a byte-level

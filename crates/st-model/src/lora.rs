@@ -607,7 +607,7 @@ impl Adapters {
     /// Loads a saved adapter folder (`adapter_config.json`, `adapter_model.safetensors`) onto
     /// `model`.
     pub fn load(model: &mut SpatialVla, dir: &Path) -> Result<Self> {
-        let config: LoraConfig = crate::config::read_json(&dir.join(ADAPTER_CONFIG))?;
+        let config: LoraConfig = st_core::json::read_json(&dir.join(ADAPTER_CONFIG))?;
         let dev = model.device();
         let tensors = crate::checkpoint::read_tensors(&dir.join(ADAPTER_WEIGHTS), &dev)?;
         let tensors: BTreeMap<String, Tensor> = tensors.into_iter().collect();
@@ -643,13 +643,7 @@ impl Adapters {
             // it); peft warns about a key its LoraConfig lacks.
             o.remove("seed");
         }
-        let path = dir.join(ADAPTER_CONFIG);
-        let text = serde_json::to_string_pretty(&v).map_err(|e| ModelError::Json {
-            path: path.clone(),
-            key: String::new(),
-            message: e.to_string(),
-        })?;
-        st_core::io::write_atomic(&path, text.as_bytes())?;
+        st_core::json::write_json(&dir.join(ADAPTER_CONFIG), &v)?;
         Ok(())
     }
 
@@ -688,7 +682,7 @@ impl SavedAdapters {
     /// Reads `adapter_config.json` and `adapter_model.safetensors` of `dir`; every `lora_A`
     /// needs its `lora_B` (an error names the module otherwise).
     pub fn read(dir: &Path) -> Result<Self> {
-        let config: LoraConfig = crate::config::read_json(&dir.join(ADAPTER_CONFIG))?;
+        let config: LoraConfig = st_core::json::read_json(&dir.join(ADAPTER_CONFIG))?;
         let path = dir.join(ADAPTER_WEIGHTS);
         let mut tensors = crate::checkpoint::read_tensors(&path, &candle_core::Device::Cpu)?;
         let modules: Vec<String> = tensors

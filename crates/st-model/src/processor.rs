@@ -6,8 +6,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::read_json;
 use crate::error::{ModelError, Result};
+use st_core::json::read_json;
 
 /// Bin boundaries of the spherical translation grid.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

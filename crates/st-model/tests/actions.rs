@@ -14,7 +14,7 @@ use st_model::action_tokenizer::{normalize, unnormalize, ActionTokenizer};
 use st_model::processor::ProcessorConfig;
 
 fn shipped() -> Option<ProcessorConfig> {
-    let dir = st_core::shared::shared_data("spatialvla_tiny/ckpt/processor_config.json")?;
+    let dir = st_testutil::shared_data("spatialvla_tiny/ckpt/processor_config.json")?;
     Some(ProcessorConfig::from_file(&dir).unwrap())
 }
 

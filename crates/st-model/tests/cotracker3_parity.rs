@@ -13,7 +13,7 @@ use st_model::models::cotracker3::weights::{check_weights, fnv1a64, formula_valu
 use st_model::models::cotracker3::{formula_weights, tensor_shapes, CoTracker3, CoTrackerConfig};
 
 fn fixture(name: &str) -> Option<PathBuf> {
-    st_core::shared::shared_data(&format!("cotracker3_parity/{name}"))
+    st_testutil::shared_data(&format!("cotracker3_parity/{name}"))
 }
 
 fn json(path: &std::path::Path) -> serde_json::Value {

@@ -11,9 +11,10 @@
 mod common;
 
 use common::{fixtures, ids, load, max_abs};
+use st_core::json::read_json;
 use st_model::candle_core::{DType, Device, Tensor};
 use st_model::checkpoint::TensorStore;
-use st_model::config::{read_json, Gemma2Config, SiglipVisionConfig};
+use st_model::config::{Gemma2Config, SiglipVisionConfig};
 use st_model::models::gemma2::{Gemma2, MaskKind};
 use st_model::models::siglip::VisionModel;
 use st_model::ops::OpsMode;

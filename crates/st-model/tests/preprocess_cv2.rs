@@ -46,7 +46,7 @@ fn python_with_cv2() -> Option<PathBuf> {
         "STVLA_REQUIRE_PYTHON=1 but {} cannot import cv2 (pip install opencv-python-headless)",
         py.display()
     );
-    st_core::shared::skip(&format!(
+    st_testutil::skip(&format!(
         "{} lacks opencv (pip install opencv-python-headless)",
         py.display()
     ));
@@ -60,7 +60,7 @@ fn frame(root: &Path) -> (PathBuf, PathBuf) {
 
 #[test]
 fn area_resize_matches_opencv_on_a_simpler_frame() {
-    let Some(root) = st_core::shared::shared_data("") else {
+    let Some(root) = st_testutil::shared_data("") else {
         return;
     };
     let Some(py) = python_with_cv2() else { return };
@@ -119,7 +119,7 @@ fn area_resize_matches_opencv_on_a_simpler_frame() {
 
 #[test]
 fn intrinsics_are_scaled_as_the_processor_does() {
-    let Some(dir) = st_core::shared::shared_data("spatialvla_tiny") else {
+    let Some(dir) = st_testutil::shared_data("spatialvla_tiny") else {
         return;
     };
     let ckpt = st_model::Checkpoint::open(&dir.join("ckpt")).unwrap();

@@ -32,7 +32,7 @@ fn inputs(dir: &Path) -> (ModelInputs, std::collections::HashMap<String, Tensor>
 
 #[test]
 fn upstream_tiny_forward_matches() {
-    let Some(dir) = st_core::shared::shared_data("spatialvla_tiny") else {
+    let Some(dir) = st_testutil::shared_data("spatialvla_tiny") else {
         return;
     };
     let ckpt = Checkpoint::open(&dir.join("ckpt")).unwrap();
@@ -56,7 +56,7 @@ fn upstream_tiny_forward_matches() {
 
 #[test]
 fn upstream_tiny_greedy_tokens_match() {
-    let Some(dir) = st_core::shared::shared_data("spatialvla_tiny") else {
+    let Some(dir) = st_testutil::shared_data("spatialvla_tiny") else {
         return;
     };
     let ckpt = Checkpoint::open(&dir.join("ckpt")).unwrap();
@@ -88,7 +88,7 @@ fn spread(ours: &Tensor, want: &Tensor, tol: f32) -> (f32, f32, f32) {
 
 #[test]
 fn upstream_tiny_zoedepth_path_matches() {
-    let Some(dir) = st_core::shared::shared_data("spatialvla_tiny") else {
+    let Some(dir) = st_testutil::shared_data("spatialvla_tiny") else {
         return;
     };
     let ckpt = Checkpoint::open(&dir.join("ckpt")).unwrap();

@@ -28,4 +28,4 @@ pub use policy::{
 pub use quantized::{ActionGrid, QuantizedPolicy};
 pub use replay::ReplayPolicy;
 pub use st_core::DepthSource;
-pub use stvla::{StVlaConfig, StVlaModel, StVlaPolicy, TraceInput};
+pub use stvla::{StVlaConfig, StVlaModel, StVlaPolicy};

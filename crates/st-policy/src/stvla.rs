@@ -5,7 +5,6 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use serde::{Deserialize, Serialize};
 use st_core::{DepthEstimator, DepthSource, ObservationDepth, Rgb8Image};
 use st_model::act::{act, ActRequest};
 use st_model::cotracker::CoTrackerTracker;
@@ -14,76 +13,17 @@ use st_model::processor::ProcessorConfig;
 use st_model::prompt::InputMode;
 use st_model::{Checkpoint, LoadOptions, SpatialVla, ZoeDepthEstimator};
 use st_traces::{
-    draw_traces_rgb, DepthVariant, LkConfig, RgbRenderConfig, SpatialTraces, SpatialTracesConfig,
+    draw_traces_rgb, LkConfig, RgbRenderConfig, SpatialTraces, SpatialTracesConfig, TraceMode,
 };
 
 use crate::error::{PolicyError, Result};
 use crate::policy::{ActionChunk, CancelFlag, Policy, PolicyMetadata, PolicyObservation};
 
-/// How Spatial Traces reach the model.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum TraceInput {
-    /// No traces: the untouched depth map (the SpatialVLA baseline).
-    None,
-    /// Traces drawn into the depth map with variant A.
-    A,
-    /// Traces drawn into the depth map with variant B.
-    B,
-    /// Traces drawn into the depth map with variant C (the paper's best).
-    #[default]
-    C,
-    /// TraceVLA-style: traces drawn on a copy of the RGB image, both images given to the model.
-    TraceVla,
-}
-
-impl TraceInput {
-    /// The depth variant, for the three depth modes.
-    #[must_use]
-    pub fn depth_variant(self) -> Option<DepthVariant> {
-        match self {
-            Self::A => Some(DepthVariant::A),
-            Self::B => Some(DepthVariant::B),
-            Self::C => Some(DepthVariant::C),
-            Self::None | Self::TraceVla => None,
-        }
-    }
-
-    /// The lower-case name used on the command line.
-    #[must_use]
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::None => "none",
-            Self::A => "a",
-            Self::B => "b",
-            Self::C => "c",
-            Self::TraceVla => "tracevla",
-        }
-    }
-}
-
-impl std::str::FromStr for TraceInput {
-    type Err = PolicyError;
-
-    fn from_str(s: &str) -> Result<Self> {
-        match s.to_ascii_lowercase().as_str() {
-            "none" => Ok(Self::None),
-            "a" => Ok(Self::A),
-            "b" => Ok(Self::B),
-            "c" => Ok(Self::C),
-            "tracevla" => Ok(Self::TraceVla),
-            _ => Err(PolicyError::Setup(format!(
-                "traces: expected none, a, b, c or tracevla, got {s:?}"
-            ))),
-        }
-    }
-}
-
 /// Settings of the ST-VLA policy.
 #[derive(Clone, Debug)]
 pub struct StVlaConfig {
     /// How traces reach the model.
-    pub traces: TraceInput,
+    pub traces: TraceMode,
     /// The Spatial Traces pipeline (its depth variant is set from [`StVlaConfig::traces`]).
     pub pipeline: SpatialTracesConfig,
     /// Lucas–Kanade settings (used when `tracker` is `None`).
@@ -105,7 +45,7 @@ pub struct StVlaConfig {
 impl Default for StVlaConfig {
     fn default() -> Self {
         Self {
-            traces: TraceInput::C,
+            traces: TraceMode::C,
             pipeline: SpatialTracesConfig::default(),
             lk: LkConfig::default(),
             tracker: None,
@@ -218,7 +158,7 @@ impl StVlaPolicy {
             .processor
             .stats(&unnorm_key)
             .map_err(|e| PolicyError::Setup(e.to_string()))?;
-        let traces = if cfg.traces == TraceInput::None {
+        let traces = if cfg.traces == TraceMode::None {
             None
         } else {
             let mut pc = cfg.pipeline.clone();
@@ -308,7 +248,7 @@ impl Policy for StVlaPolicy {
                 let out = p
                     .step(obs.image.clone(), depth.clone())
                     .map_err(|e| PolicyError::Inference(format!("spatial traces: {e}")))?;
-                let traced = if self.cfg.traces == TraceInput::TraceVla {
+                let traced = if self.cfg.traces == TraceMode::TraceVla {
                     traced_rgb = Some(
                         draw_traces_rgb(&obs.image, &out.traces, &RgbRenderConfig::default())
                             .map_err(|e| PolicyError::Inference(format!("trace overlay: {e}")))?,

@@ -14,8 +14,9 @@ use st_core::{DepthMap, Rgb8Image};
 use st_model::act::{act, ActRequest};
 use st_model::prompt::{InputMode, DEFAULT_MAX_TEXT_TOKENS};
 use st_model::SpatialVlaConfig;
-use st_policy::{Policy, PolicyObservation, StVlaConfig, StVlaModel, StVlaPolicy, TraceInput};
+use st_policy::{Policy, PolicyObservation, StVlaConfig, StVlaModel, StVlaPolicy};
 use st_traces::SpatialTraces;
+use st_traces::TraceMode;
 
 const PROMPT: &str = "put the carrot on the plate";
 
@@ -85,7 +86,7 @@ fn chunk_of(model: &StVlaModel, o: &PolicyObservation, depth: &DepthMap) -> Vec<
 fn the_traced_depth_is_what_reaches_the_model() {
     let (_dir, model) = setup();
     let cfg = StVlaConfig {
-        traces: TraceInput::C,
+        traces: TraceMode::C,
         ensemble: false,
         ..StVlaConfig::default()
     };

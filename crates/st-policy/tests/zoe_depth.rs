@@ -11,9 +11,8 @@ use std::sync::Arc;
 
 use st_core::Rgb8Image;
 use st_model::SpatialVlaConfig;
-use st_policy::{
-    DepthSource, Policy, PolicyObservation, StVlaConfig, StVlaModel, StVlaPolicy, TraceInput,
-};
+use st_policy::{DepthSource, Policy, PolicyObservation, StVlaConfig, StVlaModel, StVlaPolicy};
+use st_traces::TraceMode;
 
 fn obs(step: usize) -> PolicyObservation {
     let (w, h) = (64, 48);
@@ -36,7 +35,7 @@ fn zoe_depth_policy_acts_without_observation_depth() {
     st_model::init::write_random_checkpoint(dir.path(), &SpatialVlaConfig::tiny_zoe(), 5, None)
         .unwrap();
     let cfg = StVlaConfig {
-        traces: TraceInput::C,
+        traces: TraceMode::C,
         ..StVlaConfig::default()
     };
     let zoe = Arc::new(

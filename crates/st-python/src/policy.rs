@@ -8,9 +8,9 @@ use pyo3::exceptions::{PyKeyError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 use st_core::DepthSource;
-use st_policy::{
-    PolicyObservation, StVlaConfig, StVlaModel, StVlaPolicy, TraceInput,
-};
+use st_policy::{PolicyObservation, StVlaConfig, StVlaModel, StVlaPolicy};
+
+use st_traces::TraceMode;
 
 use crate::arrays;
 use crate::errors;
@@ -94,7 +94,7 @@ impl Policy {
         dtype: &str,
     ) -> PyResult<Self> {
         let opts = load_options(device, dtype)?;
-        let traces: TraceInput = traces.parse().map_err(errors::policy)?;
+        let traces: TraceMode = traces.parse().map_err(errors::trace)?;
         let depth: DepthSource = depth
             .parse()
             .map_err(|e: st_core::CoreError| PyValueError::new_err(format!("depth: {e}")))?;
@@ -109,7 +109,7 @@ impl Policy {
         cfg.pipeline.buffer = buffer;
         cfg.pipeline.select.window = trace_window;
         cfg.pipeline.select.seed = seed;
-        if cfg.traces != TraceInput::None {
+        if cfg.traces != TraceMode::None {
             cfg.pipeline
                 .validate()
                 .map_err(|e| PyValueError::new_err(format!("spatial traces: {e}")))?;

@@ -5,23 +5,10 @@
 //! `cargo run --release -p st-sim --example bench_sim_step -- [N]`
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
-use std::time::Instant;
+use st_testutil::cpu::thread_seconds;
 
 use st_sim::rollout::run_expert;
 use st_sim::{Env, EnvConfig, Task};
-
-fn cpu_time() -> f64 {
-    // Process CPU time from /proc/self/stat (utime + stime, clock ticks of 1/100 s), falling back
-    // to wall time where it is unavailable.
-    std::fs::read_to_string("/proc/self/schedstat")
-        .ok()
-        .and_then(|s| {
-            s.split_whitespace()
-                .next()
-                .and_then(|v| v.parse::<f64>().ok())
-        })
-        .map_or_else(|| Instant::now().elapsed().as_secs_f64(), |ns| ns * 1e-9)
-}
 
 fn main() {
     let n: usize = std::env::args()
@@ -40,26 +27,26 @@ fn main() {
             env.set_render(false);
             let _ = run_expert(&mut env, task, rep % 24, 0, None).unwrap();
             // physics only: 20 expert-like steps without rendering
-            let t0 = cpu_time();
+            let t0 = thread_seconds();
             env.reset(task, rep % 24, 0).unwrap();
-            best_reset = best_reset.min(cpu_time() - t0);
+            best_reset = best_reset.min(thread_seconds() - t0);
             let a = st_core::Action::from_array([0.005, 0.0, -0.005, 0.0, 0.0, 0.02, 1.0]);
-            let t0 = cpu_time();
+            let t0 = thread_seconds();
             for _ in 0..10 {
                 env.step(&a).unwrap();
             }
-            best_physics = best_physics.min((cpu_time() - t0) / 10.0);
-            let t0 = cpu_time();
+            best_physics = best_physics.min((thread_seconds() - t0) / 10.0);
+            let t0 = thread_seconds();
             for _ in 0..10 {
                 let _ = env.render_frame().unwrap();
             }
-            best_render = best_render.min((cpu_time() - t0) / 10.0);
+            best_render = best_render.min((thread_seconds() - t0) / 10.0);
             env.set_render(true);
-            let t0 = cpu_time();
+            let t0 = thread_seconds();
             for _ in 0..10 {
                 env.step(&a).unwrap();
             }
-            best_step = best_step.min((cpu_time() - t0) / 10.0);
+            best_step = best_step.min((thread_seconds() - t0) / 10.0);
         }
         println!(
             "{:9} step {:6.2} ms  (physics+control {:6.2} ms, render {:6.2} ms)  SimplerEnv 180 ms -> {:5.1}x  reset {:6.1} ms",

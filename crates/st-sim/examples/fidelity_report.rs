@@ -48,7 +48,7 @@ fn settle_error(ours: &st_sim::math::Iso, dir: &std::path::Path) -> (f64, f64) {
 fn main() {
     let out = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "docs/sim".into()));
     std::fs::create_dir_all(&out).unwrap();
-    let shared = st_core::shared::shared_root();
+    let shared = st_testutil::shared_root();
     let reference = shared.join("data/simpler_reference");
     let assets = AssetSource::default_source();
     let mut env = Env::new(EnvConfig {

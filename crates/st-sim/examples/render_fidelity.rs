@@ -12,7 +12,7 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let n_eps: usize = args.next().map_or(12, |s| s.parse().unwrap());
     let pics = args.next().map(std::path::PathBuf::from);
-    let root = st_core::shared::shared_root().join("data/simpler_reference/initial");
+    let root = st_testutil::shared_root().join("data/simpler_reference/initial");
     let mut env = Env::new(EnvConfig {
         assets: AssetSource::default_source(),
         render: true,

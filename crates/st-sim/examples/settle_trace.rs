@@ -12,8 +12,9 @@
 
 use std::error::Error;
 
+use st_sim::diagnostics::SettleSample;
 use st_sim::math::V3;
-use st_sim::{AssetSource, Env, EnvConfig, SettleSample, Task};
+use st_sim::{AssetSource, Env, EnvConfig, Task};
 
 fn main() -> Result<(), Box<dyn Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();

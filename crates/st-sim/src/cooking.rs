@@ -10,7 +10,7 @@
 //! the vertices' centroid). PhysX's contact generation measures separations to these planes,
 //! which can lie up to the plane tolerance off the hull of the cooked vertices
 //! ([`crate::planes`]). Checked against SAPIEN's cooked pieces in `tests/cooking.rs` and
-//! BENCHMARKS.md ("Fidelity now"): the eggplant's and the spoon's vertices are PhysX's.
+//! BENCHMARKS.md ("Fidelity"): the eggplant's and the spoon's vertices are PhysX's.
 
 use nalgebra::Vector3;
 

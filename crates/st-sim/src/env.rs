@@ -10,6 +10,7 @@ use st_core::{Action, DepthMap, Intrinsics, Pose, Rgb8Image};
 
 use crate::assets::{load_background, load_info, load_object, AssetSource, ModelInfo, ObjectModel};
 use crate::camera::Camera;
+use crate::diagnostics::{SettleSample, SettleTrace};
 use crate::error::{Result, SimError};
 use crate::layouts::LayoutSet;
 use crate::mass::mass_properties;
@@ -26,24 +27,6 @@ use crate::tasks::{sink_pose, Task};
 
 /// Background colour without a background photo (primitive scenes).
 const PLAIN: [u8; 3] = [150, 150, 155];
-
-/// One physics step of a [`SettleTrace`].
-#[derive(Clone, Debug, PartialEq)]
-pub struct SettleSample {
-    /// The object's world pose after the step.
-    pub pose: Iso,
-    /// Its world angular velocity after the step (rad/s).
-    pub angvel: V3,
-}
-
-/// The source object's settle after the unlock, step by step (see [`Env::settle_trace`]).
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct SettleTrace {
-    /// World pose at the unlock, where the untilted settle starts.
-    pub unlock: Iso,
-    /// One sample per 2 ms physics step from the unlock to the end of the settle.
-    pub steps: Vec<SettleSample>,
-}
 
 /// Drops the objects with x/y rotation locked for 0.5 s, unlocks and stops them (zero
 /// velocities, as SimplerEnv does) and settles them 0.5 s under [`SETTLE_SOLVER`], +1.5 s if
@@ -184,20 +167,6 @@ pub struct Observation {
     pub qpos: [f64; 8],
     /// The task's instruction.
     pub instruction: String,
-}
-
-impl Observation {
-    /// The shared observation type.
-    #[must_use]
-    pub fn to_core(&self) -> st_core::Observation {
-        st_core::Observation {
-            rgb: self.rgb.clone(),
-            depth: Some(self.depth.clone()),
-            intrinsics: self.intrinsics,
-            camera_pose: Some(self.camera_pose),
-            instruction: self.instruction.clone(),
-        }
-    }
 }
 
 /// What one step reports besides the observation.
@@ -369,7 +338,7 @@ impl Env {
     /// with its pieces as PhysX cooks them ([`compound_shape`]); fixed scenery (the sink) with the
     /// planes of PhysX's polygons of them ([`physx_shape`]), and, for the basket target only,
     /// with their full hulls: with PhysX's planes the target lands on the basket's rims, as it
-    /// does in a PhysX re-run, where the reference's slides in (BENCHMARKS.md, "Fidelity now").
+    /// does in a PhysX re-run, where the reference's slides in (BENCHMARKS.md, "Fidelity").
     fn object(&mut self, name: &str, kind: BodyKind) -> Result<Arc<LoadedObject>> {
         if let Some(o) = self.objects.get(name) {
             return Ok(o.clone());
@@ -415,7 +384,8 @@ impl Env {
 
     /// Resets to episode `episode_id` of `task` as [`Env::reset`] does (seed 0) and returns the
     /// source object's settle from the unlock on, for comparison with PhysX's
-    /// (`tools/physx/settle.py`, which takes [`SettleTrace::unlock`] as its `"unlock"` pose).
+    /// (`tools/physx/settle.py`, which takes [`SettleTrace::unlock`] as its `"unlock"` pose). A
+    /// diagnostic of the simulator's fidelity, not a part of an episode.
     pub fn settle_trace(&mut self, task: Task, episode_id: usize) -> Result<SettleTrace> {
         let mut trace = SettleTrace::default();
         self.reset_traced(task, episode_id, 0, Some(&mut trace))?;

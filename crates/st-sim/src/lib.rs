@@ -17,6 +17,7 @@ pub mod adapter;
 pub mod assets;
 pub mod camera;
 pub mod cooking;
+pub mod diagnostics;
 pub mod env;
 pub mod error;
 pub mod expert;
@@ -33,7 +34,7 @@ pub mod rollout;
 pub mod tasks;
 
 pub use assets::AssetSource;
-pub use env::{Env, EnvConfig, Observation, SettleSample, SettleTrace, StepInfo};
+pub use env::{Env, EnvConfig, Observation, StepInfo};
 pub use error::SimError;
 pub use layouts::LayoutSet;
 pub use metrics::{EpisodeScore, StepFlags};

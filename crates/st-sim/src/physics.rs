@@ -57,7 +57,7 @@ pub const EPISODE_SOLVER: Solver = Solver {
 /// -5.7, +5.8, -1.1, +1.7 and rests at 0.8. With PhysX's damping 0.1 and no extra damping, and
 /// the sink as PhysX's planes ([`physx_shape`]), the eggplant rolls over on the drainboard in
 /// episodes 2 and 3 as the reference's does and the other ten rest where the reference's do
-/// (BENCHMARKS.md, "Fidelity now" and "Fidelity before" of 2026-12-21).
+/// (BENCHMARKS.md, "Simulator", "Fidelity").
 pub const SETTLE_SOLVER: Solver = Solver {
     substeps: 1,
     sweeps: 25,

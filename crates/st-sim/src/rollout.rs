@@ -525,9 +525,7 @@ pub fn write_render(env: &Env, obs: &Observation, dir: &Path) -> Result<()> {
         "depth": {"file": "depth_mm.png", "dtype": "uint16", "unit": "mm", "definition": "z-depth along the optical axis, rounded; 0 = nothing hit"},
         "quaternion_order": "wxyz",
     });
-    let text =
-        serde_json::to_string_pretty(&state).map_err(|e| SimError::Invalid(e.to_string()))?;
-    st_core::io::write_atomic(&dir.join("state.json"), text.as_bytes())?;
+    st_core::json::write_json(&dir.join("state.json"), &state)?;
     Ok(())
 }
 

@@ -16,7 +16,7 @@ use st_sim::Task;
 /// The reference's centre of mass and principal frame of `key` ("source" or "target") in the
 /// model frame.
 fn reference_mass_frame(task: Task, key: &str) -> Option<([f64; 3], UnitQuaternion<f64>)> {
-    let root = st_core::shared::shared_data("simpler_reference/initial")?;
+    let root = st_testutil::shared_data("simpler_reference/initial")?;
     let path = root.join(task.simpler_name()).join("ep00/state.json");
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
@@ -140,7 +140,7 @@ fn facet_distance(points: &[[f32; 3]], p: [f64; 3]) -> f64 {
 fn physx_planes_lie_below_the_cooked_drainboard() {
     let assets = common::assets();
     let pieces = load_collision_pieces(&assets.join("custom/models/sink/collision.obj")).unwrap();
-    // The eggplant's resting vertex at our episode-2 unlock (session 12), in the sink's frame,
+    // The eggplant's resting vertex at our episode-2 unlock, in the sink's frame,
     // over the drainboard piece whose two top facets (0.9 degrees apart) PhysX merges into one
     // polygon. The hull of the cooked piece has it 0.095 mm above a facet; PhysX reports it
     // 0.313 mm above that polygon's plane, along normal (0.0057, 0.0472, 0.9989).

@@ -32,7 +32,7 @@ pub fn compare(obs: &st_sim::Observation, dir: &std::path::Path, l: u8) -> (f64,
 
 #[test]
 fn first_frames_match_the_reference_masks_and_depth() {
-    let Some(root) = st_core::shared::shared_data("simpler_reference/initial") else {
+    let Some(root) = st_testutil::shared_data("simpler_reference/initial") else {
         return;
     };
     let mut env = common::env(true);
@@ -61,7 +61,7 @@ fn first_frames_match_the_reference_masks_and_depth() {
     }
     // Every source and target mask of the 12 reference episodes of each task must match
     // (eggplant ep2 and ep3 roll over in the settle as the reference's do). The bars sit just
-    // below what is measured (2026-12-22: IoU 0.884-1.0, mean 0.979 over the 96 masks; median
+    // below what is measured (IoU 0.884-1.0, mean 0.979 over the 96 masks; median
     // depth error at most 1.7 mm), so a regression of a few masks fails.
     assert!(failures.is_empty(), "{failures:?}");
     let mean = all_ious.iter().sum::<f64>() / all_ious.len() as f64;
@@ -74,7 +74,7 @@ fn first_frames_match_the_reference_masks_and_depth() {
 
 #[test]
 fn replayed_reference_rollouts_track_the_tcp_and_the_success() {
-    let Some(root) = st_core::shared::shared_data("simpler_reference/rollouts") else {
+    let Some(root) = st_testutil::shared_data("simpler_reference/rollouts") else {
         return;
     };
     let mut env = common::env(false);

@@ -23,7 +23,7 @@ fn bars(task: Task) -> (f64, f64) {
 
 #[test]
 fn first_frames_match_simplerenv_colours() {
-    let Some(root) = st_core::shared::shared_data("simpler_reference/initial") else {
+    let Some(root) = st_testutil::shared_data("simpler_reference/initial") else {
         return;
     };
     let mut env = common::env(true);

@@ -12,18 +12,11 @@
 //! the minimum over `--reps` of the CPU time of the run and per frame step, and every run's time.
 //! `tools/bench/lk_opencv.py` runs this alternately with OpenCV and compares.
 
+use st_testutil::cpu::thread_seconds;
 use std::path::PathBuf;
 
 use st_core::{io, Rgb8Image};
 use st_traces::{GridConfig, LkConfig, LucasKanade, PointTracker, StreamingLk};
-
-/// CPU time of this thread in seconds (Linux `schedstat`, nanosecond resolution).
-fn thread_cpu_s() -> f64 {
-    std::fs::read_to_string("/proc/thread-self/schedstat")
-        .ok()
-        .and_then(|s| s.split_whitespace().next()?.parse::<f64>().ok())
-        .map_or(f64::NAN, |ns| ns * 1e-9)
-}
 
 struct Opts {
     frames: PathBuf,
@@ -123,9 +116,9 @@ fn run() -> Result<(), String> {
         match o.mode.as_str() {
             "window" => {
                 let mut lk = LucasKanade::new(cfg);
-                let t0 = thread_cpu_s();
+                let t0 = thread_seconds();
                 let tr = lk.track(&refs, &queries).map_err(|e| e.to_string())?;
-                times.push(thread_cpu_s() - t0);
+                times.push(thread_seconds() - t0);
                 tracks = Some(tr);
             }
             "streaming" => {
@@ -133,9 +126,9 @@ fn run() -> Result<(), String> {
                 s.push(&frames[0]).map_err(|e| e.to_string())?;
                 let mut total = 0.0;
                 for f in &frames[1..] {
-                    let t0 = thread_cpu_s();
+                    let t0 = thread_seconds();
                     s.push(f).map_err(|e| e.to_string())?;
-                    let dt = thread_cpu_s() - t0;
+                    let dt = thread_seconds() - t0;
                     step_max = step_max.max(dt);
                     total += dt;
                 }

@@ -106,7 +106,7 @@ fn main() {
     let rounds = args.first().copied().unwrap_or(3);
     let steps = args.get(1).copied().unwrap_or(30);
     let window_steps = args.get(2).copied().unwrap_or(4);
-    let dir = st_core::shared::shared_data("bridge_videos/bridge_real_1")
+    let dir = st_testutil::shared_data("bridge_videos/bridge_real_1")
         .expect("the Bridge frames in shared/data/bridge_videos/bridge_real_1");
     let full = load(&dir);
     let small: Vec<Rgb8Image> = full.iter().map(|f| resize(f, 256, 256)).collect();

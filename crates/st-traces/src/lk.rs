@@ -30,10 +30,10 @@ pub use streaming::StreamingLk;
 use st_core::Rgb8Image;
 
 use crate::error::{Result, TraceError};
-use st_core::tracker::{PointTracker, TrackError, Tracks};
 use lanes::{Isa, Lanes, WithLanes};
 use pyramid::Pyramid;
 use refine::{Params, Scratch};
+use st_core::tracker::{PointTracker, TrackError, Tracks};
 
 /// Parameters of the pyramidal Lucas–Kanade tracker.
 #[derive(Clone, Copy, Debug, PartialEq)]

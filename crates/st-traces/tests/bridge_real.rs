@@ -68,7 +68,7 @@ fn moving_mask(gray: &GrayImage, bg: &[f32], thresh: f32, r: usize) -> Vec<bool>
 }
 
 fn check_video(name: &str) {
-    let Some(dir) = st_core::shared::shared_data(&format!("bridge_videos/{name}")) else {
+    let Some(dir) = st_testutil::shared_data(&format!("bridge_videos/{name}")) else {
         return;
     };
     let rgbs = frames(&dir);

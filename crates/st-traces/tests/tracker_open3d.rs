@@ -137,7 +137,7 @@ fn score(dir: &Path, cfg: LkConfig) -> (Vec<f32>, f32) {
 
 #[test]
 fn open3d_endpoint_error_is_bounded_and_no_worse_than_opencv() {
-    let Some(dir) = st_core::shared::shared_data("open3d_rgbd") else {
+    let Some(dir) = st_testutil::shared_data("open3d_rgbd") else {
         return;
     };
     let fixture: serde_json::Value = serde_json::from_str(

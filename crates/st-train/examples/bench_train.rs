@@ -19,6 +19,7 @@
 
 #![allow(clippy::unwrap_used, reason = "benchmark binary")]
 
+use st_testutil::cpu::process_seconds;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -83,10 +84,6 @@ fn write(dir: &Path, preset: &str) {
     println!("wrote {} (T = {t})", dir.display());
 }
 
-fn cpu() -> f64 {
-    cpu_time::ProcessTime::now().as_duration().as_secs_f64()
-}
-
 fn time(dir: &Path, mode: &str, steps: usize) {
     let ckpt = Checkpoint::open(dir).unwrap();
     let (mode, lora) = match mode {
@@ -131,13 +128,13 @@ fn time(dir: &Path, mode: &str, steps: usize) {
     let (mut fw, mut bw, mut op) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..steps + 2 {
         let ex = &examples[i % N_EXAMPLES];
-        let t0 = cpu();
+        let t0 = process_seconds();
         let logits = suffix_logits(&tm.model, ex, &k).unwrap();
         let loss = cross_entropy(&logits, &ex.input_ids[ex.prompt_len..]).unwrap();
         let _ = loss.to_scalar::<f32>().unwrap();
-        let t1 = cpu();
+        let t1 = process_seconds();
         let grads = loss.backward().unwrap();
-        let t2 = cpu();
+        let t2 = process_seconds();
         let mut g: BTreeMap<String, Tensor> = tm
             .vars
             .iter()
@@ -153,7 +150,7 @@ fn time(dir: &Path, mode: &str, steps: usize) {
             .collect();
         clip_grad_norm(&mut g, 1.0).unwrap();
         opt.step(&tm.vars, &g, 5e-5).unwrap();
-        let t3 = cpu();
+        let t3 = process_seconds();
         if i >= 2 {
             fw.push(t1 - t0);
             bw.push(t2 - t1);

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 use st_core::DepthSource;
 use st_data::targets::TargetConfig;
+use st_traces::TraceMode;
 
 use crate::error::{Result, TrainError};
 
@@ -39,40 +40,6 @@ pub enum Schedule {
     Constant,
     /// Cosine decay to zero at the last step.
     Cosine,
-}
-
-/// Which Spatial Traces the samples carry.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Traces {
-    /// The raw depth (SpatialVLA, "fine-tuned only" baseline).
-    None,
-    /// Variant A (the trace's own observation depth).
-    A,
-    /// Variant B (the previous observation's depth).
-    B,
-    /// Variant C (the nearest object's depth), the paper's choice.
-    C,
-    /// The TraceVLA-style baseline: the raw depth, and a second image with the traces drawn on
-    /// the frame.
-    #[serde(rename = "tracevla")]
-    TraceVla,
-}
-
-impl std::str::FromStr for Traces {
-    type Err = TrainError;
-    fn from_str(s: &str) -> Result<Self> {
-        match s.to_ascii_lowercase().as_str() {
-            "none" => Ok(Self::None),
-            "a" => Ok(Self::A),
-            "b" => Ok(Self::B),
-            "c" => Ok(Self::C),
-            "tracevla" => Ok(Self::TraceVla),
-            other => Err(TrainError::Config(format!(
-                "traces `{other}`: expected none, a, b, c or tracevla"
-            ))),
-        }
-    }
 }
 
 /// What the action targets are.
@@ -155,7 +122,7 @@ pub struct TrainConfig {
     /// Held-out validation episodes (drawn from the rest by `seed`).
     pub val_episodes: usize,
     /// Traces of the samples.
-    pub traces: Traces,
+    pub traces: TraceMode,
     /// Observation buffer of the trace pipeline.
     pub buffer: usize,
     /// Latest positions kept per trace; `None` runs each trace through the whole buffer.
@@ -250,7 +217,7 @@ impl Default for TrainConfig {
             data: PathBuf::new(),
             episodes: None,
             val_episodes: 0,
-            traces: Traces::C,
+            traces: TraceMode::C,
             buffer: 30,
             trace_window: None,
             mode: TrainMode::Full,
@@ -335,7 +302,7 @@ impl TrainConfig {
         if self.episodes == Some(0) {
             return bad("episodes must be at least 1".into());
         }
-        if self.traces != Traces::None && self.buffer < 2 {
+        if self.traces != TraceMode::None && self.buffer < 2 {
             return bad(format!(
                 "buffer must be at least 2 frames, got {}",
                 self.buffer
@@ -355,7 +322,7 @@ impl TrainConfig {
                 self.aux_weight
             ));
         }
-        if self.cotracker.is_some() && self.traces == Traces::None {
+        if self.cotracker.is_some() && self.traces == TraceMode::None {
             return bad("a CoTracker3 tracker needs traces a, b or c (traces is none)".into());
         }
         Ok(())
@@ -439,7 +406,5 @@ mod tests {
             };
             assert!(c.validate().unwrap_err().to_string().contains("aux_weight"));
         }
-        assert!("d".parse::<Traces>().is_err());
-        assert_eq!("C".parse::<Traces>().unwrap(), Traces::C);
     }
 }

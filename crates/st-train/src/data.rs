@@ -1,7 +1,7 @@
 //! Training examples: episodes of an [`EpisodeStore`] turned into model inputs and targets.
 //!
 //! Each sample (from `st-data`'s [`SampleIter`], so the Spatial Traces are computed by the same
-//! pipeline as at inference, or from the raw depth with [`Traces::None`]) becomes the prompt
+//! pipeline as at inference, or from the raw depth with [`TraceMode::None`]) becomes the prompt
 //! (`N x <image>`, `<bos>`, the lower-cased instruction, `"\n"`), the 12 target action ids of its
 //! chunk (normalised with the training data's q01/q99, encoded on the base's grids) and `<eos>`.
 //! Episodes are split into training and validation by the seed; the statistics are computed
@@ -10,11 +10,11 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use crate::samples::{SampleConfig, SampleDepth, SampleIter, SampleTracker, TrainingSample};
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use st_core::DepthSource;
 use st_data::rlds::rlds_to_store;
-use crate::samples::{SampleConfig, SampleDepth, SampleIter, SampleTracker, TrainingSample};
 use st_data::stats::{DatasetStats, StatsAccumulator};
 use st_data::targets::{build_targets, Execution};
 use st_data::{EpisodeStore, RldsOptions, TfdsDataset};
@@ -24,9 +24,9 @@ use st_model::cotracker::CoTrackerTracker;
 use st_model::processor::{ActionStats, BinPolicy, ProcessorConfig};
 use st_model::prompt::{prompt_ids, InputMode, TRACEVLA_SEPARATOR};
 use st_model::{Checkpoint, LoadOptions, SpatialVlaConfig, ZoeDepthEstimator};
-use st_traces::PointTracker;
+use st_traces::{PointTracker, TraceMode};
 
-use crate::config::{Traces, TrainConfig};
+use crate::config::TrainConfig;
 use crate::error::{Result, TrainError};
 
 /// One training example, ready for the model.
@@ -189,11 +189,11 @@ fn samples_of(
         ..SampleConfig::default()
     };
     match cfg.traces {
-        Traces::None => return raw_samples(store, episodes, &sc),
-        Traces::A => sc.traces.depth.variant = st_traces::DepthVariant::A,
-        Traces::B => sc.traces.depth.variant = st_traces::DepthVariant::B,
-        Traces::C => sc.traces.depth.variant = st_traces::DepthVariant::C,
-        Traces::TraceVla => sc.overlay = true,
+        TraceMode::None => return raw_samples(store, episodes, &sc),
+        TraceMode::A => sc.traces.depth.variant = st_traces::DepthVariant::A,
+        TraceMode::B => sc.traces.depth.variant = st_traces::DepthVariant::B,
+        TraceMode::C => sc.traces.depth.variant = st_traces::DepthVariant::C,
+        TraceMode::TraceVla => sc.overlay = true,
     }
     sc.traces.buffer = cfg.buffer;
     sc.traces.select.window = cfg.trace_window;

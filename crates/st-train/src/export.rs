@@ -11,6 +11,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use candle_core::{DType, Device, Tensor};
+use st_core::json::{read_json, write_json};
 use st_model::checkpoint::{read_tensors, write_sharded, MAX_SHARD_BYTES};
 use st_model::lora::{SavedAdapters, ADAPTER_CONFIG};
 use st_model::Checkpoint;
@@ -25,14 +26,6 @@ fn stored_dtype(s: &str) -> DType {
         "F16" => DType::F16,
         _ => DType::F32,
     }
-}
-
-fn read_json_value(path: &Path) -> Result<serde_json::Value> {
-    let bytes = std::fs::read(path).map_err(|e| TrainError::io(path, e))?;
-    serde_json::from_slice(&bytes).map_err(|e| TrainError::Json {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })
 }
 
 /// Whether the base's top-level file `name` goes into an export unchanged: configs, remote code,
@@ -52,21 +45,8 @@ pub fn export(run: &Path, out: &Path) -> Result<()> {
 
 /// [`export`] with shards of at most `max_shard_bytes`.
 pub fn export_with(run: &Path, out: &Path, max_shard_bytes: u64) -> Result<()> {
-    let cfg: TrainConfig = {
-        let p = run.join("config.json");
-        let v = read_json_value(&p)?;
-        serde_json::from_value(v).map_err(|e| TrainError::Json {
-            path: p,
-            message: e.to_string(),
-        })?
-    };
-    let info: DataInfo = {
-        let p = run.join("data.json");
-        serde_json::from_value(read_json_value(&p)?).map_err(|e| TrainError::Json {
-            path: p,
-            message: e.to_string(),
-        })?
-    };
+    let cfg: TrainConfig = read_json(&run.join("config.json"))?;
+    let info: DataInfo = read_json(&run.join("data.json"))?;
     let base = base_dir(&cfg, run)?;
     let ckpt = Checkpoint::open(&base)?;
     let trained = trained_dir(run)?;
@@ -135,7 +115,7 @@ pub fn export_with(run: &Path, out: &Path, max_shard_bytes: u64) -> Result<()> {
             st_core::io::write_atomic(&out.join(name), &bytes)?;
         }
     }
-    let mut proc = read_json_value(&base.join("processor_config.json"))?;
+    let mut proc = read_json::<serde_json::Value>(&base.join("processor_config.json"))?;
     let stats = serde_json::to_value(&info.stats).map_err(|e| TrainError::Json {
         path: run.join("data.json"),
         message: e.to_string(),
@@ -146,10 +126,6 @@ pub fn export_with(run: &Path, out: &Path, max_shard_bytes: u64) -> Result<()> {
             serde_json::json!({ cfg.stats_key.clone(): stats }),
         );
     }
-    let text = serde_json::to_vec_pretty(&proc).map_err(|e| TrainError::Json {
-        path: out.join("processor_config.json"),
-        message: e.to_string(),
-    })?;
-    st_core::io::write_atomic(&out.join("processor_config.json"), &text)?;
+    write_json(&out.join("processor_config.json"), &proc)?;
     Ok(())
 }

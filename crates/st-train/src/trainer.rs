@@ -29,6 +29,7 @@ use std::time::Instant;
 use candle_core::Tensor;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
+use st_core::json::{read_json, write_json};
 use st_model::checkpoint::{read_tensors, write_tensors};
 use st_model::lora::{ADAPTER_CONFIG, ADAPTER_WEIGHTS};
 use st_model::processor::ProcessorConfig;
@@ -174,24 +175,6 @@ fn io_err(p: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
     move |e| TrainError::io(p, e)
 }
 
-fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
-    let mut text = serde_json::to_vec_pretty(v).map_err(|e| TrainError::Json {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    text.push(b'\n');
-    st_core::io::write_atomic(path, &text)?;
-    Ok(())
-}
-
-fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let bytes = std::fs::read(path).map_err(io_err(path))?;
-    serde_json::from_slice(&bytes).map_err(|e| TrainError::Json {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })
-}
-
 /// Keeps the lines of the JSONL file at `path` whose row passes `keep` (rewritten atomically,
 /// byte for byte as they were, so logged floats are not re-rounded) and returns those rows.
 fn truncate_jsonl<T: serde::de::DeserializeOwned>(
@@ -330,7 +313,7 @@ fn write_bin_policy(dir: &Path, bins: &st_model::processor::BinPolicy) -> Result
             })
         }
     }
-    write_json(&path, &v)
+    Ok(write_json(&path, &v)?)
 }
 
 /// The text encoder of a checkpoint: its tokenizer, else byte ids.

@@ -176,7 +176,7 @@ fn merged_export_matches_base_plus_adapters_and_loads() {
 
 #[test]
 fn lora_on_the_upstream_checkpoint_exports_every_base_tensor() {
-    let Some(ck) = st_core::shared::shared_data("spatialvla_tiny/ckpt") else {
+    let Some(ck) = st_testutil::shared_data("spatialvla_tiny/ckpt") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();

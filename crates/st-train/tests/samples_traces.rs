@@ -3,9 +3,9 @@
 #![allow(clippy::unwrap_used, reason = "test helpers panic on bad fixtures")]
 
 use st_core::{Action, Episode, EpisodeMeta, Step};
-use st_train::samples::{SampleConfig, SampleIter, TrainingSample};
 use st_data::store::EpisodeStore;
 use st_traces::{demo_sequence, DemoConfig, SpatialTraces};
+use st_train::samples::{SampleConfig, SampleIter, TrainingSample};
 
 fn demo_store(dir: &std::path::Path, frames: usize) -> EpisodeStore {
     let cfg = DemoConfig {

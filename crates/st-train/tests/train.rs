@@ -6,7 +6,8 @@
 mod common;
 
 use common::{same_bits, synthetic_store, synthetic_store_with_positions, tiny_config};
-use st_train::config::{LossKind, Schedule, Traces, TrainMode};
+use st_traces::TraceMode;
+use st_train::config::{LossKind, Schedule, TrainMode};
 use st_train::{RunOptions, Trainer};
 
 fn nonzero(t: &candle_core::Tensor) -> bool {
@@ -343,7 +344,7 @@ fn traced_samples_train_and_bad_settings_are_named() {
     let data = dir.path().join("store");
     synthetic_store(&data, 1, 8);
     let cfg = st_train::TrainConfig {
-        traces: Traces::C,
+        traces: TraceMode::C,
         buffer: 4,
         ..tiny_config(&data)
     };
@@ -472,7 +473,7 @@ fn tracevla_style_examples_carry_two_images_and_train() {
     let data = dir.path().join("store");
     synthetic_store(&data, 2, 10);
     let cfg = st_train::TrainConfig {
-        traces: Traces::TraceVla,
+        traces: TraceMode::TraceVla,
         buffer: 4,
         batch_size: 1,
         ..tiny_config(&data)

@@ -15,7 +15,7 @@ use st_data::tfrecord::{encode_record, masked_crc, TfRecordReader};
 const SHARD: &str = "bridge_dataset-train.tfrecord-00000-of-00001";
 
 fn dataset() -> Option<PathBuf> {
-    st_core::shared::shared_data("bridge_rlds_debug/bridge_dataset/1.0.0")
+    st_testutil::shared_data("bridge_rlds_debug/bridge_dataset/1.0.0")
 }
 
 fn fixture() -> Value {

@@ -635,7 +635,7 @@ fn episode_videos_are_mp4_with_ffmpeg_and_gif_without() {
             std::env::var("STVLA_REQUIRE_PYTHON").map_or(true, |v| v != "1"),
             "STVLA_REQUIRE_PYTHON=1 but no ffmpeg (imageio-ffmpeg in STVLA_PYTHON's environment)"
         );
-        st_core::shared::skip("no ffmpeg on PATH, in STVLA_FFMPEG or from imageio-ffmpeg");
+        st_testutil::skip("no ffmpeg on PATH, in STVLA_FFMPEG or from imageio-ffmpeg");
         return;
     };
     let out = tmp.path().join("mp4");

@@ -228,7 +228,7 @@ fn init_then_info_forward_act() {
 
 #[test]
 fn forward_on_upstream_checkpoint_matches_reference() {
-    let Some(dir) = st_core::shared::shared_data("spatialvla_tiny") else {
+    let Some(dir) = st_testutil::shared_data("spatialvla_tiny") else {
         return;
     };
     let dev = Device::Cpu;

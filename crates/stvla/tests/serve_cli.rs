@@ -303,7 +303,7 @@ fn python() -> Option<PathBuf> {
         "STVLA_REQUIRE_PYTHON=1 but {} cannot import openpi_client, stvla_client and pytest",
         py.display()
     );
-    st_core::shared::skip(&format!(
+    st_testutil::skip(&format!(
         "{} lacks openpi-client / ./python / pytest (pip install openpi-client pytest ./python)",
         py.display()
     ));

@@ -222,7 +222,10 @@ fn bad_train_arguments_are_named() {
         "--out",
         p(&run),
     ]);
-    assert!(!ok && err.contains("traces `d`"), "{err}");
+    assert!(
+        !ok && err.contains(r#"traces: expected none, a, b, c or tracevla, got "d""#),
+        "{err}"
+    );
     let base = ["train", "--preset", "tiny", "--data", "x", "--out", p(&run)];
     let (ok, _, err) = stvla(&[&base[..], &["--tracker", "cotracker3"]].concat());
     assert!(!ok && err.contains("--tracker-weights"), "{err}");
@@ -279,7 +282,7 @@ fn bad_train_arguments_are_named() {
 /// estimates each frame's depth with the base checkpoint's ZoeDepth before the traces are drawn.
 #[test]
 fn rlds_episodes_train_with_zoedepth_depth() {
-    let Some(src) = st_core::shared::shared_data("bridge_rlds_debug/bridge_dataset/1.0.0") else {
+    let Some(src) = st_testutil::shared_data("bridge_rlds_debug/bridge_dataset/1.0.0") else {
         return;
     };
     let tmp = tempfile::tempdir().unwrap();

@@ -8,7 +8,8 @@ use std::path::Path;
 use st_core::episode::{Episode, EpisodeMeta, Step};
 use st_core::{Action, DepthMap, Rgb8Image};
 use st_data::EpisodeStore;
-use st_train::config::{Traces, TrainConfig, TrainMode};
+use st_traces::TraceMode;
+use st_train::config::{TrainConfig, TrainMode};
 
 /// Writes `episodes` episodes of `steps` steps (64 x 48 frames with depth) into `dir`.
 pub fn synthetic_store(dir: &Path, episodes: usize, steps: usize) {
@@ -83,7 +84,7 @@ pub fn tiny_config(data: &Path) -> TrainConfig {
     TrainConfig {
         preset: Some("tiny".into()),
         data: data.to_path_buf(),
-        traces: Traces::None,
+        traces: TraceMode::None,
         mode: TrainMode::Full,
         lr: 2e-3,
         epochs: 1,

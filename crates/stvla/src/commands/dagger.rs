@@ -23,8 +23,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, ensure, Context};
 use serde::{Deserialize, Serialize};
+use st_core::json::write_json;
 use st_sim::LayoutSet;
-use st_train::config::{Traces, TrainConfig};
+use st_train::config::TrainConfig;
 use st_train::{RunOptions, Trainer};
 
 use super::eval::{evaluate, Setting};
@@ -206,11 +207,6 @@ fn check_store(store: &Path) -> anyhow::Result<usize> {
     Ok(s.len())
 }
 
-fn write_json<T: Serialize>(path: &Path, v: &T) -> anyhow::Result<()> {
-    st_core::io::write_atomic(path, &serde_json::to_vec_pretty(v)?)?;
-    Ok(())
-}
-
 /// Starts a DAgger run in `out`.
 pub fn start(s: DaggerSettings, out: &Path, progress: bool) -> anyhow::Result<()> {
     let meta = out.join("dagger.json");
@@ -247,16 +243,9 @@ fn round_dir(run: &Path, r: usize) -> PathBuf {
     run.join(format!("round-{r:02}"))
 }
 
-fn learner_args(s: &DaggerSettings, seed: u64) -> anyhow::Result<StVlaArgs> {
-    let name = match s.train.traces {
-        Traces::None => "none",
-        Traces::A => "a",
-        Traces::B => "b",
-        Traces::C => "c",
-        Traces::TraceVla => "tracevla",
-    };
-    Ok(StVlaArgs {
-        traces: name.parse()?,
+fn learner_args(s: &DaggerSettings, seed: u64) -> StVlaArgs {
+    StVlaArgs {
+        traces: s.train.traces,
         buffer: s.train.buffer,
         trace_window: s.train.trace_window,
         depth: s.train.depth,
@@ -267,7 +256,7 @@ fn learner_args(s: &DaggerSettings, seed: u64) -> anyhow::Result<StVlaArgs> {
             dtype: st_model::Precision::F32,
         },
         ..StVlaArgs::default()
-    })
+    }
 }
 
 fn rounds(s: &DaggerSettings, run: &Path, progress: bool) -> anyhow::Result<()> {
@@ -310,7 +299,7 @@ fn rounds(s: &DaggerSettings, run: &Path, progress: bool) -> anyhow::Result<()> 
                     perturb_steps: 0,
                     policy: Some(policy.display().to_string()),
                     beta,
-                    stvla: learner_args(s, seed)?,
+                    stvla: learner_args(s, seed),
                     json: false,
                 },
             )?;
@@ -359,7 +348,7 @@ fn rounds(s: &DaggerSettings, run: &Path, progress: bool) -> anyhow::Result<()> 
         let info = evaluate(&Setting {
             label: Some(format!("DAgger round {r}")),
             policy: ck.display().to_string(),
-            stvla: learner_args(s, 0)?,
+            stvla: learner_args(s, 0),
             tasks: "all".into(),
             episodes: s.eval_episodes.clone(),
             seed: 0,

@@ -463,8 +463,8 @@ fn sweep(config: &Path) -> anyhow::Result<()> {
         rows.push((run_label(&info.run), info));
     }
     write_summary(&file.out, &rows)?;
-    let text = serde_json::to_string_pretty(&rows.iter().map(|(_, i)| i).collect::<Vec<_>>())?;
-    st_core::io::write_atomic(&file.out.join("sweep_info.json"), text.as_bytes())?;
+    let infos: Vec<_> = rows.iter().map(|(_, i)| i).collect();
+    st_core::json::write_json(&file.out.join("sweep_info.json"), &infos)?;
     println!("{}", std::fs::read_to_string(file.out.join("results.md"))?);
     Ok(())
 }

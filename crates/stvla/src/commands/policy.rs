@@ -6,10 +6,11 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use st_policy::{
-    ActionGrid, DepthSource, Policy, PolicyFactory, QuantizedPolicy, ReplayPolicy,
-    StVlaConfig, StVlaModel, StVlaPolicy, TraceInput,
+    ActionGrid, DepthSource, Policy, PolicyFactory, QuantizedPolicy, ReplayPolicy, StVlaConfig,
+    StVlaModel, StVlaPolicy,
 };
 use st_serve::client::RemotePolicy;
+use st_traces::TraceMode;
 
 /// ST-VLA settings, for a checkpoint policy.
 #[derive(clap::Args, Debug, Clone)]
@@ -17,7 +18,7 @@ pub struct StVlaArgs {
     /// How traces reach the model: none (untouched depth), a, b, c (drawn into depth; c is the
     /// paper's best) or tracevla (drawn on a second RGB image).
     #[arg(long, default_value = "c", value_parser = parse_traces)]
-    pub traces: TraceInput,
+    pub traces: TraceMode,
     /// Frames in the observation buffer (the paper: 30; 7 and 15 in its ablation).
     #[arg(long, default_value_t = 30)]
     pub buffer: usize,
@@ -60,7 +61,7 @@ impl Default for StVlaArgs {
     /// The command-line defaults.
     fn default() -> Self {
         Self {
-            traces: TraceInput::C,
+            traces: TraceMode::C,
             buffer: 30,
             trace_window: None,
             no_ensemble: false,
@@ -75,8 +76,8 @@ impl Default for StVlaArgs {
     }
 }
 
-fn parse_traces(s: &str) -> Result<TraceInput, String> {
-    s.parse().map_err(|e: st_policy::PolicyError| e.to_string())
+fn parse_traces(s: &str) -> Result<TraceMode, String> {
+    s.parse().map_err(|e: st_traces::TraceError| e.to_string())
 }
 
 /// Parses `--depth`.
@@ -98,7 +99,7 @@ impl StVlaArgs {
         cfg.pipeline.select.window = self.trace_window;
         cfg.pipeline.select.seed = self.seed;
         cfg.tracker = self.tracker.cotracker()?;
-        if cfg.traces != TraceInput::None {
+        if cfg.traces != TraceMode::None {
             cfg.pipeline
                 .validate()
                 .map_err(|e| anyhow::anyhow!("spatial traces: {e}"))?;
@@ -190,7 +191,9 @@ impl PolicySource {
 
     fn plain_factory(&self, st: &StVlaArgs) -> anyhow::Result<PolicyFactory> {
         Ok(match self {
-            Self::Scripted => Arc::new(|| Ok(Box::new(st_eval::ScriptedPolicy::new()) as Box<dyn Policy>)),
+            Self::Scripted => {
+                Arc::new(|| Ok(Box::new(st_eval::ScriptedPolicy::new()) as Box<dyn Policy>))
+            }
             Self::Replay { actions, horizon } => {
                 let template = ReplayPolicy::from_json_file(actions, *horizon)?;
                 Arc::new(move || Ok(Box::new(template.clone()) as Box<dyn Policy>))

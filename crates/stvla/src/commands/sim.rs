@@ -3,10 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use st_sim::rollout::{
-    load_actions, replay, replay_json, run_expert, run_noisy_expert, run_reactive_expert,
-    write_render, StepRecord,
-};
+use st_sim::rollout::{load_actions, replay, replay_json, write_render, StepRecord};
 use st_sim::{AssetSource, Env, EnvConfig, LayoutSet, Task};
 
 use super::policy::{PolicySource, StVlaArgs};
@@ -207,8 +204,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let actions = load_actions(&a.actions)?;
             let mut env = env(&cfg, 640, 480, false)?;
             let (initial, rec) = replay(&mut env, task, a.common.episode, a.common.seed, &actions)?;
-            let text = serde_json::to_string_pretty(&replay_json(&initial, &rec))?;
-            st_core::io::write_atomic(&a.out, text.as_bytes())?;
+            st_core::json::write_json(&a.out, &replay_json(&initial, &rec))?;
             println!(
                 "replayed {} actions: success={} grasped={} -> {}",
                 rec.steps.len(),
@@ -275,172 +271,70 @@ pub(crate) fn parse_tasks(s: &str) -> anyhow::Result<Vec<Task>> {
 }
 
 pub(crate) fn record(cfg: &EnvConfig, a: &RecordArgs) -> anyhow::Result<()> {
-    use st_core::episode::{Episode, EpisodeMeta, Metric, Step};
-    let tasks = parse_tasks(&a.tasks)?;
-    let ids = parse_episodes(&a.episodes, cfg.layouts)?;
+    use st_eval::record::{RecordPlan, Recorder};
+    let plan = RecordPlan {
+        tasks: parse_tasks(&a.tasks)?,
+        episodes: parse_episodes(&a.episodes, cfg.layouts)?,
+        seed: a.seed,
+        out: a.out.clone(),
+        depth: !a.no_depth,
+        only_successful: a.only_successful,
+    };
     let reactive = match a.expert.as_str() {
         "plan" => a.policy.is_some(),
         "reactive" => true,
         other => anyhow::bail!("--expert {other:?}: expected `plan` or `reactive`"),
     };
-    let mut learner = match &a.policy {
-        Some(p) => {
-            if a.perturb_steps > 0 || a.action_noise > 0.0 {
-                anyhow::bail!(
-                    "--policy (DAgger) takes --beta, not --perturb-steps or --action-noise"
-                );
-            }
-            let source = PolicySource::parse(p)?;
-            let mut stvla = a.stvla.clone();
-            stvla.seed = a.seed;
-            Some(source.factory(&stvla)?()?)
-        }
-        None => None,
-    };
+    if a.policy.is_some() && (a.perturb_steps > 0 || a.action_noise > 0.0) {
+        anyhow::bail!("--policy (DAgger) takes --beta, not --perturb-steps or --action-noise");
+    }
     if a.perturb_steps > 0 && !reactive {
         anyhow::bail!("--perturb-steps needs --expert reactive (the plan expert cannot recover)");
     }
     if reactive && a.action_noise > 0.0 {
         anyhow::bail!("--action-noise is for --expert plan; use --perturb-steps with reactive");
     }
-    let mut env = env(cfg, a.width, a.height, true)?;
-    let mut store = st_data::EpisodeStore::open_or_create(&a.out)?;
-    // Episodes already stored with the same settings (a rerun of a stopped recording) are
-    // skipped: with equal settings they would come out bit-identical.
-    let recorded = (0..store.len())
-        .map(|i| store.read_meta(i))
-        .collect::<Result<Vec<_>, _>>()?;
-    let mut n_skipped = 0usize;
-    let bar = st_core::progress::bar(Some((tasks.len() * ids.len()) as u64), "episodes", true);
-    let (mut n_sr, mut n_gcs, mut n_stored) = (0usize, 0usize, 0usize);
-    for &task in &tasks {
-        for &id in &ids {
-            bar.set_message(format!("{} {id}", task.alias()));
-            let mut meta = EpisodeMeta {
-                task: task.simpler_name().into(),
-                episode_id: id.to_string(),
-                seed: Some(a.seed),
-                source: "st-sim".into(),
-                ..EpisodeMeta::default()
-            };
-            meta.extra
-                .insert("assets".into(), env.config().assets.describe());
-            let who = a.policy.as_deref().unwrap_or("scripted");
-            meta.extra.insert("policy".into(), who.into());
-            if a.policy.is_some() {
-                meta.extra.insert("dagger_beta".into(), a.beta.to_string());
-                meta.extra.insert("label".into(), "reactive expert".into());
-            }
-            meta.extra.insert("layouts".into(), cfg.layouts.to_string());
-            let expert_name = if reactive { "reactive" } else { "plan" };
-            meta.extra.insert("expert".into(), expert_name.into());
-            if a.perturb_steps > 0 {
-                meta.extra
-                    .insert("perturb_steps".into(), a.perturb_steps.to_string());
-            }
-            if a.action_noise > 0.0 {
-                meta.extra
-                    .insert("action_noise_m".into(), a.action_noise.to_string());
-            }
-            if recorded.contains(&meta) {
-                n_skipped += 1;
-                bar.inc(1);
-                continue;
-            }
-            let mut ep = Episode::new(task.instruction(), meta);
-            // The observation waiting for its action, with the objects' base-frame positions
-            // at that time (the training-only auxiliary targets, `st_data::privileged`).
-            let mut pending: Option<(st_sim::Observation, [f64; 3], [f64; 3])> = None;
-            let no_depth = a.no_depth;
-            let max = task.max_steps();
-            let mut cb = |obs: &st_sim::Observation, r: &StepRecord| -> st_sim::error::Result<()> {
-                if let Some((prev, src, tgt)) = pending.take() {
-                    let mut step = Step::new(
-                        prev.rgb.clone(),
-                        st_core::Action::from_array(r.label.unwrap_or(r.action)),
-                        st_eval::closed_loop::ee_state(&prev),
-                    );
-                    if !no_depth {
-                        step.depth = Some(prev.depth.clone());
-                    }
-                    let f = r.flags;
-                    for (k, v) in [
-                        ("is_src_obj_grasped", f.is_src_obj_grasped),
-                        ("consecutive_grasp", f.consecutive_grasp),
-                        ("moved_correct_obj", f.moved_correct_obj),
-                        ("moved_wrong_obj", f.moved_wrong_obj),
-                        ("src_on_target", f.src_on_target),
-                        ("success", f.success),
-                        ("is_first", r.t == 1),
-                        ("is_last", r.t == max),
-                    ] {
-                        step.metrics.insert(k.into(), Metric::Bool(v));
-                    }
-                    st_data::privileged::record_object_positions(&mut step.metrics, src, tgt);
-                    ep.push(step);
-                }
-                let base = |p: &[f64; 7]| task.world_to_base([p[0], p[1], p[2]]);
-                pending = Some((
-                    obs.clone(),
-                    base(&r.src_pose_world),
-                    base(&r.tgt_pose_world),
-                ));
-                Ok(())
-            };
-            let rec = if let Some(policy) = learner.as_mut() {
-                st_eval::closed_loop::run_dagger_episode(
-                    &mut env,
-                    policy.as_mut(),
-                    task,
-                    id,
-                    a.seed,
-                    a.beta,
-                    Some(&mut cb),
-                )?
-            } else if reactive {
-                run_reactive_expert(&mut env, task, id, a.seed, a.perturb_steps, Some(&mut cb))?
-            } else if a.action_noise > 0.0 {
-                run_noisy_expert(&mut env, task, id, a.seed, a.action_noise, Some(&mut cb))?
-            } else {
-                run_expert(&mut env, task, id, a.seed, Some(&mut cb))?
-            };
-            n_sr += usize::from(rec.score.success);
-            n_gcs += usize::from(rec.score.grasped);
-            bar.inc(1);
-            if a.only_successful && !rec.score.success {
-                continue;
-            }
-            let cam = if task.is_sink() {
-                st_sim::camera::Camera::sink()
-            } else {
-                st_sim::camera::Camera::flat()
-            }
-            .at_resolution(a.width, a.height);
-            ep.intrinsics = Some(cam.intrinsics);
-            ep.camera_pose = Some(st_sim::math::to_pose(&cam.cam_to_world()));
-            ep.metrics
-                .insert("success".into(), Metric::Bool(rec.score.success));
-            ep.metrics
-                .insert("grasped".into(), Metric::Bool(rec.score.grasped));
-            store.write_episode(&ep)?;
-            n_stored += 1;
+    let mut learner = match &a.policy {
+        Some(p) => {
+            let mut stvla = a.stvla.clone();
+            stvla.seed = a.seed;
+            Some(PolicySource::parse(p)?.factory(&stvla)?()?)
         }
-    }
-    bar.finish_and_clear();
-    let n = tasks.len() * ids.len() - n_skipped;
-    let skipped = if n_skipped > 0 {
-        format!("; {n_skipped} skipped, already in the store")
-    } else {
-        String::new()
+        None => None,
     };
+    let mut who = match (&a.policy, learner.as_mut()) {
+        (Some(name), Some(policy)) => Recorder::Dagger {
+            policy: policy.as_mut(),
+            name: name.clone(),
+            beta: a.beta,
+        },
+        _ if reactive => Recorder::Reactive {
+            perturb_steps: a.perturb_steps,
+        },
+        _ if a.action_noise > 0.0 => Recorder::Noisy {
+            action_noise: a.action_noise,
+        },
+        _ => Recorder::Plan,
+    };
+    let mut env = env(cfg, a.width, a.height, true)?;
+    let s = st_eval::record::record(&mut env, &plan, &mut who)?;
     if a.json {
-        let summary = serde_json::json!({"out": a.out, "ran": n, "stored": n_stored,
-            "skipped": n_skipped, "n_success": n_sr, "n_grasped": n_gcs});
+        let summary = serde_json::json!({"out": a.out, "ran": s.ran, "stored": s.stored,
+            "skipped": s.skipped, "n_success": s.n_success, "n_grasped": s.n_grasped});
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
+        let skipped = if s.skipped > 0 {
+            format!("; {} skipped, already in the store", s.skipped)
+        } else {
+            String::new()
+        };
+        let n = s.ran;
         println!(
-            "ran {n} episodes, stored {n_stored} into {} (SR {n_sr}/{n}, GCS {n_gcs}/{n}){skipped}",
-            a.out.display()
+            "ran {n} episodes, stored {} into {} (SR {}/{n}, GCS {}/{n}){skipped}",
+            s.stored,
+            a.out.display(),
+            s.n_success,
+            s.n_grasped
         );
     }
     Ok(())
@@ -489,10 +383,7 @@ fn run_episode(cfg: &EnvConfig, a: &RunArgs) -> anyhow::Result<()> {
         "sr": rec.score.success,
         "score": rec.score,
     });
-    st_core::io::write_atomic(
-        &a.out.join("metrics.json"),
-        serde_json::to_string_pretty(&metrics)?.as_bytes(),
-    )?;
+    st_core::json::write_json(&a.out.join("metrics.json"), &metrics)?;
     if a.json {
         let summary = serde_json::json!({"out": a.out, "task": task.alias(),
             "episode_id": rec.episode_id, "seed": rec.seed, "gcs": rec.score.grasped,

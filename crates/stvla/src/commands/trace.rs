@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
+use st_core::json::write_json;
 use st_core::{io, DepthMap, Rgb8Image};
 use st_traces::depth_render::robust_nearest_depth;
 use st_traces::rgb_render::colorize_depth;
@@ -345,7 +346,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let n = source.len();
     let bar = st_core::progress::bar(Some(n as u64), "steps", true);
-    let mut sheet = ContactSheet::new(args.sheet_columns.max(1));
+    let mut sheet = st_traces::ContactSheet::new(args.sheet_columns.max(1));
     let mut size = None;
     let mut range = (0.0f32, 1.0f32);
     let mut with_traces = 0;
@@ -447,13 +448,6 @@ fn step_json(step: &StepOutput, frame: String, variant: DepthVariant) -> StepJso
     }
 }
 
-fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
-    let bytes = serde_json::to_vec_pretty(value)
-        .with_context(|| format!("{}: cannot encode JSON", path.display()))?;
-    io::write_atomic(path, &bytes)?;
-    Ok(())
-}
-
 fn write_demo_inputs(out: &Path, frames: &[st_traces::DemoFrame]) -> Result<()> {
     let (fdir, ddir) = (out.join("input/frames"), out.join("input/depth"));
     for d in [&fdir, &ddir] {
@@ -474,79 +468,4 @@ fn depth_range(d: &DepthMap) -> (f32, f32) {
         (Some(a), _) => (a - 0.5, a + 0.5),
         _ => (0.0, 1.0),
     }
-}
-
-/// A grid of `[rgb | depth view]` thumbnails, one per step, in step order.
-struct ContactSheet {
-    columns: usize,
-    cells: Vec<Rgb8Image>,
-}
-
-impl ContactSheet {
-    const CELL_WIDTH: usize = 160;
-
-    fn new(columns: usize) -> Self {
-        Self {
-            columns,
-            cells: Vec::new(),
-        }
-    }
-
-    fn add(&mut self, rgb: &Rgb8Image, vis: &Rgb8Image) {
-        let f = rgb.width.div_ceil(Self::CELL_WIDTH).max(1);
-        let (a, b) = (shrink(rgb, f), shrink(vis, f));
-        let mut cell = Rgb8Image::new(a.width * 2 + 2, a.height);
-        for y in 0..a.height {
-            for x in 0..a.width {
-                cell.set_pixel(x, y, a.pixel(x, y));
-                cell.set_pixel(x + a.width + 2, y, b.pixel(x, y));
-            }
-        }
-        self.cells.push(cell);
-    }
-
-    fn finish(self) -> Rgb8Image {
-        let Some(first) = self.cells.first() else {
-            return Rgb8Image::new(1, 1);
-        };
-        let (cw, ch) = (first.width + 4, first.height + 4);
-        let cols = self.columns.min(self.cells.len());
-        let rows = self.cells.len().div_ceil(cols);
-        let mut sheet = Rgb8Image::new(cols * cw, rows * ch);
-        for (i, cell) in self.cells.iter().enumerate() {
-            let (ox, oy) = ((i % cols) * cw + 2, (i / cols) * ch + 2);
-            for y in 0..cell.height {
-                for x in 0..cell.width {
-                    sheet.set_pixel(ox + x, oy + y, cell.pixel(x, y));
-                }
-            }
-        }
-        sheet
-    }
-}
-
-/// Box-filter downscale by an integer factor.
-fn shrink(img: &Rgb8Image, f: usize) -> Rgb8Image {
-    if f <= 1 {
-        return img.clone();
-    }
-    let (w, h) = ((img.width / f).max(1), (img.height / f).max(1));
-    let mut out = Rgb8Image::new(w, h);
-    for y in 0..h {
-        for x in 0..w {
-            let mut acc = [0u32; 3];
-            let mut count = 0u32;
-            for yy in y * f..((y + 1) * f).min(img.height) {
-                for xx in x * f..((x + 1) * f).min(img.width) {
-                    for (a, v) in acc.iter_mut().zip(img.pixel(xx, yy)) {
-                        *a += u32::from(v);
-                    }
-                    count += 1;
-                }
-            }
-            let px = acc.map(|v| u8::try_from(v / count.max(1)).unwrap_or(u8::MAX));
-            out.set_pixel(x, y, px);
-        }
-    }
-    out
 }

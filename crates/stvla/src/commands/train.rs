@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, ensure, Context};
 use st_train::config::{
-    CoTrackerSettings, LoraSettings, LossKind, Schedule, Traces, TrainConfig, TrainMode,
+    CoTrackerSettings, LoraSettings, LossKind, Schedule, TrainConfig, TrainMode,
 };
 use st_train::{RunOptions, Trainer};
 
@@ -238,7 +238,7 @@ impl RunArgs {
             "base" => bail!("--stats base needs --base: a --preset model has no statistics"),
             s => bail!("--stats `{s}`: expected data or base"),
         };
-        let traces: Traces = self.traces.parse()?;
+        let traces: st_traces::TraceMode = self.traces.parse()?;
         let cotracker = self
             .tracker
             .cotracker_weights()?

@@ -322,13 +322,15 @@ impl CoTracker3 {
         let r = cfg.corr_radius;
         let d2 = (2 * r + 1) * (2 * r + 1);
 
-        let prof = std::env::var_os("STVLA_PROFILE_COTRACKER").is_some();
+        // Stage times as `debug` events (`RUST_LOG=st_model::models::cotracker3=debug`).
         let mut clock = std::time::Instant::now();
         let mut lap = |what: &str| {
-            if prof {
-                eprintln!("cotracker3 {what}: {:.2} s", clock.elapsed().as_secs_f64());
-                clock = std::time::Instant::now();
-            }
+            tracing::debug!(
+                stage = what,
+                seconds = clock.elapsed().as_secs_f64(),
+                "cotracker3 stage"
+            );
+            clock = std::time::Instant::now();
         };
         // Feature pyramid.
         let mut levels = vec![self.features(video, dbg.as_deref_mut())?];

@@ -239,7 +239,6 @@ impl EfficientUpdateFormer {
         let mut tokens = Tensor::cat(&[tokens, virt], 0)?; // [N+V, T, D]
         let every = self.time_blocks.len() / self.space_virtual_blocks.len().max(1);
         let mut j = 0;
-        let prof = std::env::var_os("STVLA_PROFILE_COTRACKER").is_some();
         let (mut t_time, mut t_space) = (0f64, 0f64);
         for (i, tb) in self.time_blocks.iter().enumerate() {
             let c0 = std::time::Instant::now();
@@ -260,9 +259,11 @@ impl EfficientUpdateFormer {
             }
             t_space += c0.elapsed().as_secs_f64();
         }
-        if prof {
-            eprintln!("updateformer: time blocks {t_time:.2} s, space blocks {t_space:.2} s");
-        }
+        tracing::debug!(
+            time_blocks_s = t_time,
+            space_blocks_s = t_space,
+            "cotracker3 updateformer"
+        );
         let points = tokens.narrow(0, 0, n)?;
         let flow = linear_nd(&self.flow_head, &points)?;
         let vis_conf = linear_nd(&self.vis_conf_head, &points)?;

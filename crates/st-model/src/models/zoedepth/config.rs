@@ -5,8 +5,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::read_json;
 use crate::error::{ModelError, Result};
+use st_core::json::read_json;
 
 fn d_beit_hidden() -> usize {
     768

@@ -77,7 +77,7 @@ impl ZoeDepth {
             #[serde(default)]
             model_type: String,
         }
-        let kind: Kind = crate::config::read_json(&path)?;
+        let kind: Kind = st_core::json::read_json(&path)?;
         if kind.model_type != "zoedepth" {
             return crate::Checkpoint::open(dir)?.load_zoedepth(opts);
         }

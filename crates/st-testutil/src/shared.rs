@@ -16,7 +16,7 @@ pub fn shared_root() -> PathBuf {
     if let Some(p) = std::env::var_os("STVLA_SHARED") {
         return PathBuf::from(p);
     }
-    // This crate sits at <repo>/crates/st-core.
+    // This crate sits at <repo>/crates/st-testutil.
     let built = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
     if built.is_dir() {
         return built;
