@@ -37,15 +37,7 @@ impl ZoeDepthEstimator {
     /// `vision_config.image_size` (SpatialVLA's images), 224 when absent (a standalone ZoeDepth).
     pub fn checkpoint_size(dir: &Path) -> Result<usize> {
         let path = dir.join("config.json");
-        let text = std::fs::read_to_string(&path).map_err(|source| ModelError::Io {
-            path: path.clone(),
-            source,
-        })?;
-        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| ModelError::Json {
-            path: path.clone(),
-            key: String::new(),
-            message: e.to_string(),
-        })?;
+        let v: serde_json::Value = st_core::json::read_json(&path)?;
         let size = v
             .get("vision_config")
             .and_then(|c| c.get("image_size"))

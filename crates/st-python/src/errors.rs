@@ -49,7 +49,10 @@ pub fn sim(e: SimError) -> PyErr {
 /// A model error (loading or running a checkpoint).
 pub fn model(e: st_model::ModelError) -> PyErr {
     match e {
-        st_model::ModelError::Io { .. } => PyFileNotFoundError::new_err(e.to_string()),
+        st_model::ModelError::Io { .. }
+        | st_model::ModelError::Core(st_core::CoreError::Io { .. }) => {
+            PyFileNotFoundError::new_err(e.to_string())
+        }
         st_model::ModelError::Input { .. } => PyValueError::new_err(e.to_string()),
         _ => PyRuntimeError::new_err(e.to_string()),
     }

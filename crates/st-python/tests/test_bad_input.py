@@ -79,6 +79,10 @@ def test_failed_loads_raise_and_leave_the_interpreter_working(tmp_path):
         st.Policy.load(tmp_path / "broken")
     with pytest.raises(FileNotFoundError, match="ZoeDepth.load"):
         st.ZoeDepth.load(tmp_path / "missing")
+    # A folder without its config.json: the file is named.
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="config.json"):
+        st.ZoeDepth.load(tmp_path / "empty", size=224)
     with pytest.raises(ValueError, match="device: --device cuda:0: this stvla was built without CUDA"):
         st.Policy.load(tmp_path, device="cuda")
     with pytest.raises(ValueError, match="device: device `gpu`"):
