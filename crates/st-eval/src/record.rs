@@ -104,15 +104,6 @@ pub fn record(env: &mut Env, plan: &RecordPlan, who: &mut Recorder<'_>) -> Resul
             if plan.only_successful && !rec.score.success {
                 continue;
             }
-            let (w, h) = (env.config().width, env.config().height);
-            let cam = if task.is_sink() {
-                st_sim::camera::Camera::sink()
-            } else {
-                st_sim::camera::Camera::flat()
-            }
-            .at_resolution(w, h);
-            ep.intrinsics = Some(cam.intrinsics);
-            ep.camera_pose = Some(st_sim::math::to_pose(&cam.cam_to_world()));
             ep.metrics
                 .insert("success".into(), Metric::Bool(rec.score.success));
             ep.metrics
@@ -168,7 +159,8 @@ fn episode_meta(
     meta
 }
 
-/// Runs one episode, pushing each visited state with its label into `ep`.
+/// Runs one episode, pushing each visited state with its label into `ep` and taking the
+/// camera's intrinsics and pose from the observations.
 fn run(
     env: &mut Env,
     plan: &RecordPlan,
@@ -182,6 +174,8 @@ fn run(
     let mut pending: Option<(st_sim::Observation, [f64; 3], [f64; 3])> = None;
     let (depth, max, seed) = (plan.depth, task.max_steps(), plan.seed);
     let mut cb = |obs: &st_sim::Observation, r: &StepRecord| -> st_sim::error::Result<()> {
+        ep.intrinsics = Some(obs.intrinsics);
+        ep.camera_pose = Some(obs.camera_pose);
         if let Some((prev, src, tgt)) = pending.take() {
             let mut step = Step::new(
                 prev.rgb.clone(),

@@ -31,28 +31,6 @@ with open(out, "wb") as f:
     f.write(np.ascontiguousarray(dr, dtype="<f4").tobytes())
 "#;
 
-fn python_with_cv2() -> Option<PathBuf> {
-    let py = PathBuf::from(std::env::var("STVLA_PYTHON").unwrap_or_else(|_| "python3".into()));
-    let ok = Command::new(&py)
-        .args(["-c", "import cv2, numpy"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if ok {
-        return Some(py);
-    }
-    let required = std::env::var("STVLA_REQUIRE_PYTHON").is_ok_and(|v| v == "1");
-    assert!(
-        !required,
-        "STVLA_REQUIRE_PYTHON=1 but {} cannot import cv2 (pip install opencv-python-headless)",
-        py.display()
-    );
-    st_testutil::skip(&format!(
-        "{} lacks opencv (pip install opencv-python-headless)",
-        py.display()
-    ));
-    None
-}
-
 fn frame(root: &Path) -> (PathBuf, PathBuf) {
     let ep = root.join("simpler_reference/initial/widowx_carrot_on_plate/ep00");
     (ep.join("rgb.png"), ep.join("depth_mm.png"))
@@ -63,7 +41,10 @@ fn area_resize_matches_opencv_on_a_simpler_frame() {
     let Some(root) = st_testutil::shared_data("") else {
         return;
     };
-    let Some(py) = python_with_cv2() else { return };
+    let Some(py) = st_testutil::python_with("cv2, numpy", "pip install opencv-python-headless")
+    else {
+        return;
+    };
     let (rgb_path, depth_path) = frame(&root);
     let img = st_core::io::load_rgb(&rgb_path).unwrap();
     let depth = st_core::io::load_depth_mm(&depth_path).unwrap();

@@ -9,7 +9,6 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 use st_core::DepthSource;
 use st_policy::{PolicyObservation, StVlaConfig, StVlaModel, StVlaPolicy};
-
 use st_traces::TraceMode;
 
 use crate::arrays;

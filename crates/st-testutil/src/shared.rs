@@ -38,13 +38,37 @@ fn existing_or_skip(p: PathBuf) -> Option<PathBuf> {
     if p.exists() {
         return Some(p);
     }
-    let required = std::env::var("STVLA_REQUIRE_SHARED").is_ok_and(|v| v == "1");
-    assert!(
-        !required,
-        "STVLA_REQUIRE_SHARED=1 but the shared path {} is missing",
-        p.display()
+    unavailable(
+        "STVLA_REQUIRE_SHARED",
+        &format!("the shared path {} is absent", p.display()),
     );
-    skip(&format!("shared path {} is absent", p.display()));
+    None
+}
+
+/// What a test needs is not here, for `reason`: a failure when the variable `require` is `1`
+/// (CI sets `STVLA_REQUIRE_SHARED` and `STVLA_REQUIRE_PYTHON`), else a [`skip`] line.
+pub fn unavailable(require: &str, reason: &str) {
+    let required = std::env::var(require).is_ok_and(|v| v == "1");
+    assert!(!required, "{require}=1 but {reason}");
+    skip(reason);
+}
+
+/// `$STVLA_PYTHON` (default `python3`) when it can `import {modules}` (a comma-separated list);
+/// else [`unavailable`] under `STVLA_REQUIRE_PYTHON`, naming `install`, and `None`.
+#[must_use]
+pub fn python_with(modules: &str, install: &str) -> Option<PathBuf> {
+    let py = PathBuf::from(std::env::var("STVLA_PYTHON").unwrap_or_else(|_| "python3".into()));
+    let ok = std::process::Command::new(&py)
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if ok {
+        return Some(py);
+    }
+    unavailable(
+        "STVLA_REQUIRE_PYTHON",
+        &format!("{} cannot import {modules} ({install})", py.display()),
+    );
     None
 }
 

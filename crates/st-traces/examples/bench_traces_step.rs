@@ -21,8 +21,8 @@ static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 
 use std::path::Path;
 
-use cpu_time::ThreadTime;
 use st_core::{io, DepthMap, Rgb8Image};
+use st_testutil::cpu::thread_seconds;
 use st_traces::{LkConfig, SpatialTraces, SpatialTracesConfig, TrackerMode};
 
 fn load(dir: &Path) -> Vec<Rgb8Image> {
@@ -87,9 +87,9 @@ fn run_case(case: &mut Case) {
     for (i, &f) in order.iter().enumerate() {
         // Inputs are copied before the clock starts: the step owns its frame.
         let (rgb, d) = (case.frames[f].clone(), depth.clone());
-        let t0 = ThreadTime::now();
+        let t0 = thread_seconds();
         let out = p.step(rgb, d).unwrap();
-        let dt = t0.elapsed().as_secs_f64();
+        let dt = thread_seconds() - t0;
         if i >= 30 {
             case.times[i - 30].push(dt);
             if !out.traces.is_empty() {

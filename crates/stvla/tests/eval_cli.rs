@@ -631,11 +631,11 @@ fn episode_videos_are_mp4_with_ffmpeg_and_gif_without() {
     );
 
     let Some(ff) = ffmpeg() else {
-        assert!(
-            std::env::var("STVLA_REQUIRE_PYTHON").map_or(true, |v| v != "1"),
-            "STVLA_REQUIRE_PYTHON=1 but no ffmpeg (imageio-ffmpeg in STVLA_PYTHON's environment)"
+        st_testutil::unavailable(
+            "STVLA_REQUIRE_PYTHON",
+            "no ffmpeg on PATH, in STVLA_FFMPEG or from imageio-ffmpeg (in STVLA_PYTHON's \
+             environment)",
         );
-        st_testutil::skip("no ffmpeg on PATH, in STVLA_FFMPEG or from imageio-ffmpeg");
         return;
     };
     let out = tmp.path().join("mp4");

@@ -288,26 +288,10 @@ fn soak_16_clients_with_bad_frames_and_long_prompts() {
 }
 
 fn python() -> Option<PathBuf> {
-    let py = PathBuf::from(std::env::var("STVLA_PYTHON").unwrap_or_else(|_| "python3".into()));
-    let ok = Command::new(&py)
-        .args(["-c", "import openpi_client, stvla_client, pytest"])
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if ok {
-        return Some(py);
-    }
-    let required = std::env::var("STVLA_REQUIRE_PYTHON").is_ok_and(|v| v == "1");
-    assert!(
-        !required,
-        "STVLA_REQUIRE_PYTHON=1 but {} cannot import openpi_client, stvla_client and pytest",
-        py.display()
-    );
-    st_testutil::skip(&format!(
-        "{} lacks openpi-client / ./python / pytest (pip install openpi-client pytest ./python)",
-        py.display()
-    ));
-    None
+    st_testutil::python_with(
+        "openpi_client, stvla_client, pytest",
+        "pip install openpi-client pytest ./python",
+    )
 }
 
 fn python_dir() -> PathBuf {
